@@ -1,0 +1,38 @@
+"""Options shared by commands that join the bus."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from services.bus.settings import DEFAULT_ENDPOINT, BusSettings
+
+ConnectOpt = Annotated[
+    list[str] | None,
+    typer.Option("--connect", "-e", help=f"router endpoint (default {DEFAULT_ENDPOINT})"),
+]
+RobotOpt = Annotated[str, typer.Option("--robot", help="robot id in key expressions")]
+UserOpt = Annotated[str | None, typer.Option("--user", envvar="MRC_USER", help="bus user name")]
+PasswordOpt = Annotated[
+    str | None, typer.Option("--password", envvar="MRC_PASSWORD", help="bus password")
+]
+ZenohConfigOpt = Annotated[
+    Path | None, typer.Option("--zenoh-config", help="a Zenoh JSON5 config file to start from")
+]
+
+
+def bus_settings(
+    connect: list[str] | None,
+    user: str | None = None,
+    password: str | None = None,
+    zenoh_config: Path | None = None,
+) -> BusSettings:
+    """BusSettings for a client from the common options."""
+    return BusSettings(
+        connect=tuple(connect) if connect else (DEFAULT_ENDPOINT,),
+        user=user,
+        password=password,
+        config_file=zenoh_config,
+    )

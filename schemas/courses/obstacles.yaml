@@ -1,0 +1,16 @@
+# A straight 1.2 m wide corridor with boxes in the way, alternately on each side.
+name: obstacles
+description: >-
+  1.2 m wide, 7 m long corridor with three boxes to pass, alternately on the left and right.
+time_limit: 60.0
+start: {x: 0.0, y: 0.0, phi: 0.0}
+goal: [[6.5, -0.6], [6.5, 0.6]]
+walls:
+  - [[-0.5, 0.6], [7.0, 0.6]]
+  - [[-0.5, -0.6], [7.0, -0.6]]
+  - [[-0.5, -0.6], [-0.5, 0.6]]
+obstacles:
+  - [[1.8, -0.6], [2.2, -0.6], [2.2, 0.05], [1.8, 0.05]]
+  - [[3.6, -0.05], [4.0, -0.05], [4.0, 0.6], [3.6, 0.6]]
+  - [[5.2, -0.6], [5.6, -0.6], [5.6, 0.05], [5.2, 0.05]]
+centreline: [[0.0, 0.0], [1.3, 0.0], [2.0, 0.33], [2.8, 0.0], [3.8, -0.33], [4.6, 0.0], [5.4, 0.33], [6.2, 0.0], [7.0, 0.0]]

@@ -1,0 +1,129 @@
+"""An in-memory bus for unit tests: same interface, synchronous delivery, Zenoh key matching."""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+import zenoh
+
+from services.bus.base import AliveCallback, Callback
+
+
+def matches(key_expr: str, key: str) -> bool:
+    """Does concrete `key` match key expression `key_expr` (`*`, `**`)?"""
+    return bool(zenoh.KeyExpr(key_expr).intersects(zenoh.KeyExpr(key)))
+
+
+@dataclass
+class _Sub:
+    key_expr: str
+    callback: Callback
+    bus: MemoryBus
+
+    def close(self) -> None:
+        self.bus._remove_sub(self)
+
+
+@dataclass
+class _Watch:
+    key_expr: str
+    callback: AliveCallback
+    bus: MemoryBus
+
+    def close(self) -> None:
+        self.bus._remove_watch(self)
+
+
+@dataclass
+class _Token:
+    key: str
+    bus: MemoryBus
+    closed: bool = False
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self.bus._drop_token(self.key)
+
+
+@dataclass
+class _Publisher:
+    key: str
+    bus: MemoryBus
+
+    def put(self, payload: bytes) -> None:
+        self.bus.put(self.key, payload)
+
+    def close(self) -> None:
+        pass
+
+
+@dataclass
+class MemoryBus:
+    """Delivers each put to every matching subscriber, in the caller's thread."""
+
+    subs: list[_Sub] = field(default_factory=list)
+    watches: list[_Watch] = field(default_factory=list)
+    tokens: dict[str, int] = field(default_factory=dict)
+    _lock: threading.RLock = field(default_factory=threading.RLock)
+
+    def publisher(self, key: str, *, express: bool = False) -> _Publisher:
+        return _Publisher(key, self)
+
+    def put(self, key: str, payload: bytes) -> None:
+        with self._lock:
+            targets = [s for s in self.subs if matches(s.key_expr, key)]
+        for s in targets:
+            s.callback(key, bytes(payload))
+
+    def subscribe(self, key_expr: str, callback: Callback) -> _Sub:
+        sub = _Sub(key_expr, callback, self)
+        with self._lock:
+            self.subs.append(sub)
+        return sub
+
+    def token(self, key: str) -> _Token:
+        with self._lock:
+            self.tokens[key] = self.tokens.get(key, 0) + 1
+            first = self.tokens[key] == 1
+            watches = [w for w in self.watches if matches(w.key_expr, key)]
+        if first:
+            for w in watches:
+                w.callback(key, True)
+        return _Token(key, self)
+
+    def watch_alive(self, key_expr: str, callback: AliveCallback) -> _Watch:
+        w = _Watch(key_expr, callback, self)
+        with self._lock:
+            self.watches.append(w)
+            present = [k for k in self.tokens if matches(key_expr, k)]
+        for k in present:
+            callback(k, True)
+        return w
+
+    def close(self) -> None:
+        with self._lock:
+            self.subs.clear()
+            self.watches.clear()
+
+    def _drop_token(self, key: str) -> None:
+        with self._lock:
+            self.tokens[key] -= 1
+            gone = self.tokens[key] == 0
+            if gone:
+                del self.tokens[key]
+            watches = [w for w in self.watches if matches(w.key_expr, key)]
+        if gone:
+            for w in watches:
+                w.callback(key, False)
+
+    def _remove_sub(self, sub: _Sub) -> None:
+        with self._lock:
+            if sub in self.subs:
+                self.subs.remove(sub)
+
+    def _remove_watch(self, w: _Watch) -> None:
+        with self._lock:
+            if w in self.watches:
+                self.watches.remove(w)

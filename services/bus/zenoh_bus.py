@@ -1,0 +1,92 @@
+"""The Zenoh implementation of the bus."""
+
+from __future__ import annotations
+
+import logging
+
+import zenoh
+
+from schemas.errors import BusError
+from services.bus.base import AliveCallback, Callback
+from services.bus.settings import BusSettings, zenoh_config
+
+log = logging.getLogger(__name__)
+
+
+class _Handle:
+    def __init__(self, obj: zenoh.Subscriber[None] | zenoh.LivelinessToken) -> None:
+        self._obj: zenoh.Subscriber[None] | zenoh.LivelinessToken | None = obj
+
+    def close(self) -> None:
+        if self._obj is not None:
+            try:
+                self._obj.undeclare()
+            except zenoh.ZError as exc:  # the session may already be closed
+                log.debug("undeclare: %s", exc)
+            self._obj = None
+
+
+class _Publisher:
+    def __init__(self, session: zenoh.Session, key: str, express: bool) -> None:
+        self.key = key
+        # BLOCK: a robot's messages are not dropped silently when a queue fills.
+        self._pub = session.declare_publisher(
+            key,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            express=express,
+        )
+
+    def put(self, payload: bytes) -> None:
+        self._pub.put(payload)
+
+    def close(self) -> None:
+        try:
+            self._pub.undeclare()
+        except zenoh.ZError as exc:
+            log.debug("undeclare publisher %s: %s", self.key, exc)
+
+
+class ZenohBus:
+    """A Zenoh session behind the Bus interface."""
+
+    def __init__(self, settings: BusSettings) -> None:
+        self.settings = settings
+        try:
+            self.session = zenoh.open(zenoh_config(settings))
+        except zenoh.ZError as exc:
+            where = ", ".join(settings.connect) or "(no endpoint)"
+            raise BusError(f"cannot open a Zenoh session to {where}: {exc}") from exc
+        self._closed = False
+
+    def publisher(self, key: str, *, express: bool = False) -> _Publisher:
+        return _Publisher(self.session, key, express)
+
+    def put(self, key: str, payload: bytes) -> None:
+        self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def subscribe(self, key_expr: str, callback: Callback) -> _Handle:
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                callback(str(sample.key_expr), sample.payload.to_bytes())
+            except Exception:  # a callback's bug must not kill Zenoh's thread silently
+                log.exception("subscriber callback on %s failed", sample.key_expr)
+
+        return _Handle(self.session.declare_subscriber(key_expr, on_sample))
+
+    def token(self, key: str) -> _Handle:
+        return _Handle(self.session.liveliness().declare_token(key))
+
+    def watch_alive(self, key_expr: str, callback: AliveCallback) -> _Handle:
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+            except Exception:
+                log.exception("liveliness callback on %s failed", sample.key_expr)
+
+        sub = self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
+        return _Handle(sub)
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self.session.close()

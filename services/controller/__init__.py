@@ -1,0 +1,1 @@
+"""Reference model, wheel servo and odometry; the controller node."""

@@ -1,0 +1,288 @@
+"""The service runner all services share: settings, session, token, loop, clean stop."""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from types import FrameType
+from typing import Generic, Literal, Protocol, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from schemas import messages as m
+from schemas.codec import decode_as, encode
+from schemas.errors import DecodeError
+from schemas.topics import DEFAULT_ROBOT, alive_key, topic
+from services.bus.base import Bus, Handle, Publisher, Queued
+from services.bus.settings import BusSettings
+
+M = TypeVar("M", bound=m.Message)
+Delivery = Literal["queue", "latest"]
+
+
+class NodeSettings(BaseModel):
+    """What every service is given: its name, the robot id and how to reach the bus."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: str
+    robot: str = DEFAULT_ROBOT
+    bus: BusSettings = BusSettings()
+    epoch: float | None = Field(
+        default=None, description="monotonic time (s) at which the run began; default: start"
+    )
+
+
+@dataclass
+class Counters:
+    """Messages sent, received and rejected (failed validation), per topic name."""
+
+    sent: dict[str, int] = field(default_factory=dict)
+    received: dict[str, int] = field(default_factory=dict)
+    rejected: dict[str, int] = field(default_factory=dict)
+    deadline_misses: int = 0
+    ticks: int = 0
+
+    def bump(self, which: dict[str, int], name: str) -> int:
+        which[name] = which.get(name, 0) + 1
+        return which[name]
+
+    def summary(self) -> str:
+        def fmt(d: dict[str, int]) -> str:
+            return ", ".join(f"{k}={v}" for k, v in sorted(d.items())) or "none"
+
+        return (
+            f"sent: {fmt(self.sent)}; received: {fmt(self.received)}; "
+            f"rejected: {fmt(self.rejected)}; ticks {self.ticks}, "
+            f"deadline misses {self.deadline_misses}"
+        )
+
+
+class TopicPublisher(Generic[M]):
+    """Publishes one topic's messages, numbering `seq` from 0 for this publisher."""
+
+    def __init__(self, node: Node, name: str, pub: Publisher) -> None:
+        self.name = name
+        self.seq = 0
+        self._node = node
+        self._pub = pub
+
+    def next_seq(self) -> int:
+        """The seq the next message must carry."""
+        return self.seq
+
+    def put(self, msg: M) -> None:
+        self._pub.put(encode(msg))
+        self.seq += 1
+        self._node.counters.bump(self._node.counters.sent, self.name)
+
+
+class Subscription(Generic[M]):
+    """A decoded subscription: in the main thread, `drain()` gives new valid messages."""
+
+    def __init__(self, name: str, delivery: Delivery) -> None:
+        self.name = name
+        self.delivery = delivery
+        self.latest: M | None = None
+        self._inbox: Queued = Queued()
+        self._lock = threading.Lock()
+        self._items: list[M] = []
+        self.handle: Handle | None = None
+
+    def _push(self, msg: M) -> None:
+        with self._lock:
+            if self.delivery == "latest":
+                self._items = [msg]
+            else:
+                self._items.append(msg)
+
+    def drain(self) -> list[M]:
+        """Valid messages received since the last drain (only the newest for 'latest')."""
+        with self._lock:
+            items, self._items = self._items, []
+        if items:
+            self.latest = items[-1]
+        return items
+
+
+class Node:
+    """One service's presence on the bus: typed publish and subscribe, counters, liveliness."""
+
+    REJECT_LOG_FIRST = 10  # log every rejection up to this many per topic, then every 1000th
+
+    def __init__(self, settings: NodeSettings, bus: Bus) -> None:
+        self.settings = settings
+        self.name = settings.name
+        self.robot = settings.robot
+        self.bus = bus
+        self.counters = Counters()
+        self.log = logging.getLogger(f"mrc.{settings.name}")
+        self._handles: list[Handle] = []
+        self._wake = threading.Event()
+        self.epoch = settings.epoch if settings.epoch is not None else time.monotonic()
+
+    def now(self) -> float:
+        """Run time in s on the wall clock (monotonic since the run's epoch)."""
+        return time.monotonic() - self.epoch
+
+    def publisher(self, name: str, *, express: bool = False, **parts: str) -> TopicPublisher[M]:
+        key = topic(name).key(self.robot, **parts)
+        pub = self.bus.publisher(key, express=express)
+        self._handles.append(pub)
+        return TopicPublisher(self, name, pub)
+
+    def subscribe(
+        self,
+        name: str,
+        model: type[M],
+        delivery: Delivery = "queue",
+        key_expr: str | None = None,
+        on_message: Callable[[M], None] | None = None,
+    ) -> Subscription[M]:
+        """Subscribe to topic `name` (this robot's key unless `key_expr`); bad payloads dropped.
+
+        `on_message` runs in the bus's thread, for a service that must react at once.
+        """
+        t = topic(name)
+        if t.model is not model and not issubclass(model, t.model):
+            raise TypeError(f"topic '{name}' carries {t.model.__name__}, not {model.__name__}")
+        sub: Subscription[M] = Subscription(name, delivery)
+        expr = key_expr or t.wildcard(self.robot)
+
+        def on_payload(key: str, payload: bytes) -> None:
+            try:
+                msg = decode_as(model, payload, key)
+            except DecodeError as exc:
+                self._reject(name, exc)
+                return
+            self.counters.bump(self.counters.received, name)
+            sub._push(msg)
+            if on_message is not None:
+                on_message(msg)
+            self._wake.set()
+
+        sub.handle = self.bus.subscribe(expr, on_payload)
+        self._handles.append(sub.handle)
+        return sub
+
+    def _reject(self, name: str, exc: DecodeError) -> None:
+        n = self.counters.bump(self.counters.rejected, name)
+        if n <= self.REJECT_LOG_FIRST or n % 1000 == 0:
+            self.log.warning("rejected message #%d on %s", n, exc)
+
+    def token(self) -> Handle:
+        """Declare this service's liveliness token `mrc/{robot}/alive/{name}`."""
+        h = self.bus.token(alive_key(self.name, self.robot))
+        self._handles.append(h)
+        return h
+
+    def wait_for_message(self, timeout: float) -> bool:
+        """Block up to `timeout` s until any subscription receives a valid message."""
+        got = self._wake.wait(timeout)
+        self._wake.clear()
+        return got
+
+    def close(self) -> None:
+        for h in reversed(self._handles):
+            h.close()
+        self._handles.clear()
+
+
+class Service(Protocol):
+    """A service's shape: set up on a node, step on its tick, tear down on stop."""
+
+    name: str
+
+    def setup(self, node: Node) -> None: ...
+
+    def step(self, node: Node) -> None: ...
+
+    def teardown(self, node: Node) -> None: ...
+
+
+class StopFlag:
+    """Set by SIGINT / SIGTERM (or by code); loops poll it."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+
+    def install(self) -> None:
+        def handler(signum: int, frame: FrameType | None) -> None:
+            self.event.set()
+
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, handler)
+            signal.signal(signal.SIGTERM, handler)
+
+    def set(self) -> None:
+        self.event.set()
+
+    def __bool__(self) -> bool:
+        return self.event.is_set()
+
+
+def run_loop(
+    service: Service,
+    node: Node,
+    stop: StopFlag,
+    period: float | None,
+    max_ticks: int | None = None,
+) -> None:
+    """Call `service.step(node)` every `period` s (absolute deadlines), or on each message."""
+    next_deadline = time.monotonic()
+    while not stop and (max_ticks is None or node.counters.ticks < max_ticks):
+        if period is None:
+            if not node.wait_for_message(0.05):
+                continue
+        else:
+            next_deadline += period
+            delay = next_deadline - time.monotonic()
+            if delay > 0:
+                _sleep_until(next_deadline)
+            elif delay < -period:
+                # Late by more than a period: count it and re-anchor instead of bursting.
+                node.counters.deadline_misses += 1
+                next_deadline = time.monotonic()
+        service.step(node)
+        node.counters.ticks += 1
+
+
+def _sleep_until(deadline: float) -> None:
+    # Sleep coarsely, then spin the last ~0.3 ms: time.sleep overshoots by 50-100 µs.
+    while True:
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return
+        if remaining > 0.0005:
+            time.sleep(remaining - 0.0003)
+
+
+def run_service(
+    service: Service,
+    settings: NodeSettings,
+    bus_factory: Callable[[BusSettings], Bus],
+    period: float | None,
+    stop: StopFlag | None = None,
+) -> Counters:
+    """Run `service` until SIGINT/SIGTERM: open the bus, declare the token, loop, close cleanly."""
+    stop = stop or StopFlag()
+    stop.install()
+    bus = bus_factory(settings.bus)
+    node = Node(settings, bus)
+    try:
+        service.setup(node)
+        node.token()
+        node.log.info("%s up on robot %s", service.name, settings.robot)
+        try:
+            run_loop(service, node, stop, period)
+        finally:
+            service.teardown(node)
+    finally:
+        node.log.info("%s stopping; %s", service.name, node.counters.summary())
+        node.close()
+        bus.close()
+    return node.counters

@@ -1,0 +1,1 @@
+"""Plant, motors, encoders, IR sensors and carried object; the simulator node."""

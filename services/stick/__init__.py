@@ -1,0 +1,1 @@
+"""Stick input sources and the stick reader node."""

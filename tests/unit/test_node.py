@@ -1,0 +1,131 @@
+"""The node layer on the in-memory bus: typed publish, rejection of bad payloads, liveliness."""
+
+from __future__ import annotations
+
+import logging
+
+import pytest
+
+from schemas import messages as m
+from schemas.codec import encode
+from services.bus import Latest, MemoryBus, Queued
+from services.runner import Node, NodeSettings, StopFlag, run_loop
+
+
+def make_node(bus: MemoryBus, name: str = "test") -> Node:
+    return Node(NodeSettings(name=name), bus)
+
+
+def test_publish_numbers_seq_and_counts() -> None:
+    bus = MemoryBus()
+    q = Queued()
+    bus.subscribe("mrc/r1/stick", q)
+    node = make_node(bus)
+    pub = node.publisher("stick")
+    for i in range(3):
+        pub.put(m.StickInput(seq=pub.next_seq(), t=i * 0.01, left=0.1, right=0.2))
+    items = q.drain()
+    assert [k for k, _ in items] == ["mrc/r1/stick"] * 3
+    assert node.counters.sent == {"stick": 3}
+    assert pub.next_seq() == 3
+
+
+@pytest.mark.parametrize(
+    ("payload", "field"),
+    [
+        (b"\xff\xfe not json", "<payload>"),
+        (b'{"seq":0,"t":0,"left":0,"right":0,"turbo":true}', "turbo"),
+        (b'{"seq":0,"t":0,"left":NaN,"right":0}', "left"),
+        (b'{"seq":0,"t":0,"left":1.5,"right":0}', "left"),
+    ],
+)
+def test_bad_payload_is_counted_logged_and_skipped(
+    payload: bytes, field: str, caplog: pytest.LogCaptureFixture
+) -> None:
+    bus = MemoryBus()
+    node = make_node(bus, "controller")
+    sub = node.subscribe("stick", m.StickInput)
+    good = m.StickInput(seq=0, t=0.0, left=0.3, right=0.3)
+    with caplog.at_level(logging.WARNING):
+        bus.put("mrc/r1/stick", payload)
+        bus.put("mrc/r1/stick", encode(good))
+    assert sub.drain() == [good]
+    assert node.counters.rejected == {"stick": 1}
+    assert node.counters.received == {"stick": 1}
+    assert any(field in r.getMessage() and "mrc/r1/stick" in r.getMessage() for r in caplog.records)
+
+
+def test_latest_delivery_keeps_newest() -> None:
+    bus = MemoryBus()
+    node = make_node(bus)
+    sub = node.subscribe("stick", m.StickInput, delivery="latest")
+    for i in range(5):
+        bus.put("mrc/r1/stick", encode(m.StickInput(seq=i, t=0.0, left=0, right=0)))
+    got = sub.drain()
+    assert [g.seq for g in got] == [4]
+    assert sub.latest is not None
+    assert sub.latest.seq == 4
+    assert sub.drain() == []
+
+
+def test_other_robot_not_delivered() -> None:
+    bus = MemoryBus()
+    node = make_node(bus)
+    sub = node.subscribe("stick", m.StickInput)
+    bus.put("mrc/r2/stick", encode(m.StickInput(seq=0, t=0.0, left=0, right=0)))
+    assert sub.drain() == []
+
+
+def test_wrong_model_for_topic() -> None:
+    with pytest.raises(TypeError, match="StickInput"):
+        make_node(MemoryBus()).subscribe("stick", m.MotorCommand)
+
+
+def test_liveliness_token_and_watch() -> None:
+    bus = MemoryBus()
+    seen: list[tuple[str, bool]] = []
+    bus.watch_alive("mrc/r1/alive/*", lambda k, alive: seen.append((k, alive)))
+    node = make_node(bus, "controller")
+    node.token()
+    node.close()
+    assert seen == [("mrc/r1/alive/controller", True), ("mrc/r1/alive/controller", False)]
+
+
+def test_latest_and_queued_helpers() -> None:
+    lat = Latest()
+    assert lat.take() is None
+    lat("k", b"1")
+    lat("k", b"2")
+    assert lat.take() == ("k", b"2")
+    assert lat.take() is None
+    assert lat.get() == ("k", b"2")
+    q = Queued(maxlen=2)
+    for i in range(3):
+        q("k", bytes([i]))
+    assert q.dropped == 1
+    assert q.get(0.0) == ("k", b"\x01")
+    assert len(q) == 1
+
+
+class _Counter:
+    name = "counter"
+
+    def __init__(self) -> None:
+        self.steps = 0
+
+    def setup(self, node: Node) -> None:
+        pass
+
+    def step(self, node: Node) -> None:
+        self.steps += 1
+
+    def teardown(self, node: Node) -> None:
+        pass
+
+
+def test_run_loop_fixed_rate_counts_ticks() -> None:
+    svc = _Counter()
+    node = make_node(MemoryBus())
+    run_loop(svc, node, StopFlag(), period=0.001, max_ticks=20)
+    assert svc.steps == 20
+    assert node.counters.ticks == 20
