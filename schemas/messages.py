@@ -162,6 +162,11 @@ class RunEvent(Message):
     seed: int
     kind: Literal["start", "goal", "abort", "timeout", "end"]
     detail: str = ""
+    # On `start` only, so that a log is self-contained: the course file's text, the whole
+    # configuration as JSON, and the software version that ran the trial.
+    course_text: str = ""
+    config_json: str = ""
+    software: str = ""
 
 
 class ClockTick(Message):

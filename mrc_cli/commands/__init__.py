@@ -1,5 +1,10 @@
-"""Every `mrc` command; importing this package registers them on the app."""
+"""Every `mrc` command; importing this package registers each module's commands on the app.
 
-from mrc_cli.commands import bus_tools, demo, router, schema
+Modules are found by name so that adding a command is adding a file here.
+"""
 
-__all__ = ["bus_tools", "demo", "router", "schema"]
+import importlib
+import pkgutil
+
+for _info in pkgutil.iter_modules(__path__):
+    importlib.import_module(f"{__name__}.{_info.name}")
