@@ -11,9 +11,45 @@ from services.bus.settings import DEFAULT_ENDPOINT, BusSettings
 
 ConnectOpt = Annotated[
     list[str] | None,
-    typer.Option("--connect", "-e", help=f"router endpoint (default {DEFAULT_ENDPOINT})"),
+    typer.Option(
+        "--connect",
+        "-e",
+        envvar="MRC_CONNECT",
+        help=f"router endpoint (default {DEFAULT_ENDPOINT})",
+    ),
 ]
-RobotOpt = Annotated[str, typer.Option("--robot", help="robot id in key expressions")]
+RobotOpt = Annotated[
+    str, typer.Option("--robot", envvar="MRC_ROBOT", help="robot id in key expressions")
+]
+RobotsOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--robot",
+        envvar="MRC_ROBOT",
+        help="robot id served (repeat for a batch of robots; default r1)",
+    ),
+]
+GroupOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--group",
+        envvar="MRC_GROUP",
+        help="lockstep group and liveliness namespace (default: the first robot)",
+    ),
+]
+ConfigOpt = Annotated[
+    Path | None,
+    typer.Option("--config", envvar="MRC_CONFIG", help="configuration file (TOML or YAML)"),
+]
+LockstepOpt = Annotated[
+    bool,
+    typer.Option(
+        "--lockstep/--realtime",
+        envvar="MRC_LOCKSTEP",
+        help="lockstep with the simulator's clock, or each service on the wall clock",
+    ),
+]
+VerboseOpt = Annotated[bool, typer.Option("--verbose", "-v", help="debug logging")]
 UserOpt = Annotated[str | None, typer.Option("--user", envvar="MRC_USER", help="bus user name")]
 PasswordOpt = Annotated[
     str | None, typer.Option("--password", envvar="MRC_PASSWORD", help="bus password")

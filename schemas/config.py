@@ -112,7 +112,9 @@ class PlantParams(_Section):
     encoder_ppr: Annotated[int, Field(ge=1)] = 500  # pulses per motor revolution (x4 quadrature)
     dt: Pos = 0.001  # s, physics step
     watchdog: Pos = 0.05  # s: a motor command older than this makes the driver brake
-    brake_torque: Pos = 0.6  # N m: the driver's braking torque when its watchdog fires
+    # N m a wheel: the driver's brake when its watchdog fires; 2·0.2/R_w/5.4 kg = 2.55 m/s²,
+    # under g cot δ, so a lost controller stops the robot without tipping the object.
+    brake_torque: Pos = 0.2
 
     @property
     def counts_per_rad(self) -> float:

@@ -134,8 +134,11 @@ class TruthState(Message):
     toppled: bool
     contact: bool
     clearance: Finite
+    # Aggregates over the physics steps since the previous truth message, so that nothing
+    # between two samples is missed: peak |accel| (m/s²), least clearance (m), any sliding.
     peak_accel: NonNeg = 0.0
     min_clearance: Finite | None = None
+    sliding: bool = False
 
 
 SafetyKind = Literal[

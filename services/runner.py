@@ -129,8 +129,11 @@ class Node:
         """Run time in s on the wall clock (monotonic since the run's epoch)."""
         return time.monotonic() - self.epoch
 
-    def publisher(self, name: str, *, express: bool = False, **parts: str) -> TopicPublisher[M]:
-        key = topic(name).key(self.robot, **parts)
+    def publisher(
+        self, name: str, *, express: bool = False, robot: str | None = None, **parts: str
+    ) -> TopicPublisher[M]:
+        """A publisher of topic `name` for this node's robot (or `robot`, for batch nodes)."""
+        key = topic(name).key(robot or self.robot, **parts)
         pub = self.bus.publisher(key, express=express)
         self._handles.append(pub)
         return TopicPublisher(self, name, pub)
@@ -168,6 +171,38 @@ class Node:
         sub.handle = self.bus.subscribe(expr, on_payload)
         self._handles.append(sub.handle)
         return sub
+
+    def subscribe_robots(
+        self,
+        name: str,
+        model: type[M],
+        on_message: Callable[[str, M], None],
+        robots: Callable[[str], bool] | None = None,
+    ) -> Handle:
+        """Subscribe to topic `name` of every robot; `on_message(robot, msg)` in the bus thread.
+
+        For services that serve several robots at once. `robots` filters by robot id.
+        """
+        t = topic(name)
+        if t.model is not model and not issubclass(model, t.model):
+            raise TypeError(f"topic '{name}' carries {t.model.__name__}, not {model.__name__}")
+
+        def on_payload(key: str, payload: bytes) -> None:
+            robot = key.split("/", 2)[1]
+            if robots is not None and not robots(robot):
+                return
+            try:
+                msg = decode_as(model, payload, key)
+            except DecodeError as exc:
+                self._reject(name, exc)
+                return
+            self.counters.bump(self.counters.received, name)
+            on_message(robot, msg)
+            self._wake.set()
+
+        handle = self.bus.subscribe(t.wildcard("*"), on_payload)
+        self._handles.append(handle)
+        return handle
 
     def _reject(self, name: str, exc: DecodeError) -> None:
         n = self.counters.bump(self.counters.rejected, name)
@@ -242,7 +277,7 @@ def run_loop(
             next_deadline += period
             delay = next_deadline - time.monotonic()
             if delay > 0:
-                _sleep_until(next_deadline)
+                sleep_until(next_deadline)
             elif delay < -period:
                 # Late by more than a period: count it and re-anchor instead of bursting.
                 node.counters.deadline_misses += 1
@@ -251,7 +286,7 @@ def run_loop(
         node.counters.ticks += 1
 
 
-def _sleep_until(deadline: float) -> None:
+def sleep_until(deadline: float) -> None:
     # Sleep coarsely, then spin the last ~0.3 ms: time.sleep overshoots by 50-100 µs.
     while True:
         remaining = deadline - time.monotonic()
@@ -283,6 +318,33 @@ def run_service(
             service.teardown(node)
     finally:
         node.log.info("%s stopping; %s", service.name, node.counters.summary())
+        node.close()
+        bus.close()
+    return node.counters
+
+
+def run_node(
+    name: str,
+    settings: NodeSettings,
+    bus_factory: Callable[[BusSettings], Bus],
+    setup: Callable[[Node], None],
+    body: Callable[[Node, StopFlag], None],
+    stop: StopFlag | None = None,
+) -> Counters:
+    """Like `run_service`, for services with their own loop (lockstep): `setup(node)`
+    subscribes (before the token, so whoever waits for the token finds it listening), then
+    `body(node, stop)` runs until `stop` is set or its work is done."""
+    stop = stop or StopFlag()
+    stop.install()
+    bus = bus_factory(settings.bus)
+    node = Node(settings, bus)
+    try:
+        setup(node)
+        node.token()
+        node.log.info("%s up (group %s)", name, settings.robot)
+        body(node, stop)
+    finally:
+        node.log.info("%s stopping; %s", name, node.counters.summary())
         node.close()
         bus.close()
     return node.counters

@@ -1,0 +1,184 @@
+"""`mrc simulator`, `mrc controller`, `mrc stick`: the services, each its own process."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from mrc_cli.app import app, handles_errors, setup_logging
+from mrc_cli.options import (
+    ConfigOpt,
+    ConnectOpt,
+    GroupOpt,
+    LockstepOpt,
+    PasswordOpt,
+    RobotsOpt,
+    UserOpt,
+    VerboseOpt,
+    bus_settings,
+)
+from schemas.config import load_config
+from schemas.messages import Condition
+from services.bus import open_bus
+from services.runner import NodeSettings, run_node
+
+CourseOpt = Annotated[
+    str, typer.Option("--course", envvar="MRC_COURSE", help="course name or file")
+]
+SeedOpt = Annotated[int, typer.Option("--seed", envvar="MRC_SEED", help="random seed")]
+AwaitOpt = Annotated[
+    bool,
+    typer.Option("--await-runs", help="act only on robots whose `run` start event has come"),
+]
+
+
+def _node(name: str, group: str, connect: list[str] | None, user: str | None, pw: str | None) -> NodeSettings:
+    return NodeSettings(name=name, robot=group, bus=bus_settings(connect, user, pw))
+
+
+def _robots(robots: list[str] | None) -> tuple[str, ...]:
+    out: list[str] = []
+    for r in robots or ["r1"]:
+        out.extend(p for p in r.replace(",", " ").split() if p)
+    return tuple(dict.fromkeys(out))
+
+
+@app.command()
+@handles_errors
+def simulator(
+    robot: RobotsOpt = None,
+    group: GroupOpt = None,
+    course: CourseOpt = "corridor",
+    seed: SeedOpt = 0,
+    lockstep: LockstepOpt = False,
+    await_runs: AwaitOpt = False,
+    exit_when_done: Annotated[
+        bool, typer.Option("--exit-when-done", help="exit once every robot's trial has ended")
+    ] = False,
+    config: ConfigOpt = None,
+    connect: ConnectOpt = None,
+    user: UserOpt = None,
+    password: PasswordOpt = None,
+    verbose: VerboseOpt = False,
+) -> None:
+    """Simulate the robot: plant, motors, encoders, IR sensors, carried object (and the
+    lockstep clock)."""
+    from services.simulator.node import SimulatorService, SimulatorSettings
+
+    setup_logging(verbose)
+    robots = _robots(robot)
+    g = group or robots[0]
+    svc = SimulatorService(
+        SimulatorSettings(
+            robots=robots,
+            group=g,
+            lockstep=lockstep,
+            course=course,
+            seed=seed,
+            await_runs=await_runs or lockstep,
+            exit_when_done=exit_when_done,
+        ),
+        load_config(config),
+    )
+    run_node(svc.name, _node(svc.name, g, connect, user, password), open_bus, svc.setup, svc.run)
+
+
+@app.command()
+@handles_errors
+def controller(
+    robot: RobotsOpt = None,
+    group: GroupOpt = None,
+    condition: Annotated[
+        str, typer.Option("--condition", envvar="MRC_CONDITION", help="a1, a2, a3 or a4")
+    ] = "a3",
+    lockstep: LockstepOpt = False,
+    await_runs: AwaitOpt = False,
+    config: ConfigOpt = None,
+    connect: ConnectOpt = None,
+    user: UserOpt = None,
+    password: PasswordOpt = None,
+    verbose: VerboseOpt = False,
+) -> None:
+    """Run the reference model and wheel servo: stick, encoders, IR in; motor out."""
+    from schemas.errors import ConfigError
+    from schemas.messages import CONDITIONS
+    from services.controller.node import ControllerService, ControllerSettings
+
+    setup_logging(verbose)
+    if condition not in CONDITIONS:
+        raise ConfigError("--condition", condition, f"unknown condition (use {', '.join(CONDITIONS)})")
+    cond: Condition = condition  # type: ignore[assignment]
+    robots = _robots(robot)
+    g = group or robots[0]
+    svc = ControllerService(
+        ControllerSettings(
+            robots=robots, group=g, lockstep=lockstep, condition=cond, await_runs=await_runs
+        ),
+        load_config(config),
+    )
+    run_node(svc.name, _node(svc.name, g, connect, user, password), open_bus, svc.setup, svc.run)
+
+
+@app.command()
+@handles_errors
+def stick(
+    source: Annotated[
+        str,
+        typer.Option(
+            "--source",
+            envvar="MRC_STICK_SOURCE",
+            help="operator[:N] | script:FILE | keyboard | gamepad[:DEVICE] | run",
+        ),
+    ] = "operator:1",
+    robot: RobotsOpt = None,
+    group: GroupOpt = None,
+    course: CourseOpt = "corridor",
+    seed: SeedOpt = 0,
+    lockstep: LockstepOpt = False,
+    config: ConfigOpt = None,
+    connect: ConnectOpt = None,
+    user: UserOpt = None,
+    password: PasswordOpt = None,
+    verbose: VerboseOpt = False,
+) -> None:
+    """Read the sticks (gamepad, keyboard, script or a synthetic operator) and publish them."""
+    from services.stick.node import StickService, StickSettings
+
+    setup_logging(verbose)
+    robots = _robots(robot)
+    g = group or robots[0]
+    svc = StickService(
+        StickSettings(
+            robots=robots, group=g, lockstep=lockstep, source=source, course=course, seed=seed
+        ),
+        load_config(config),
+    )
+    run_node(svc.name, _node(svc.name, g, connect, user, password), open_bus, svc.setup, svc.run)
+
+
+@app.command()
+@handles_errors
+def safety(
+    robot: Annotated[
+        list[str] | None,
+        typer.Option("--robot", envvar="MRC_ROBOT", help="robots to watch (default: every robot)"),
+    ] = None,
+    group: GroupOpt = None,
+    stale_timeout: Annotated[
+        float | None, typer.Option("--stale-timeout", help="s of silence that makes a topic stale")
+    ] = None,
+    config: ConfigOpt = None,
+    connect: ConnectOpt = None,
+    user: UserOpt = None,
+    password: PasswordOpt = None,
+    verbose: VerboseOpt = False,
+) -> None:
+    """Watch every robot: collisions, tumbles, slips, stale topics, lost services; e-stop."""
+    from services.safety.monitor import SafetyMonitor, SafetySettings
+
+    setup_logging(verbose)
+    robots = _robots(robot) if robot else ()
+    g = group or (robots[0] if robots else "r1")
+    svc = SafetyMonitor(SafetySettings(robots=robots, stale_timeout=stale_timeout), load_config(config))
+    run_node(svc.name, _node(svc.name, g, connect, user, password), open_bus, svc.setup, svc.run)

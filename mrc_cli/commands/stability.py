@@ -1,0 +1,61 @@
+"""`mrc stability`: Eq. (13)-(15) for a corridor of half width D at speed v0."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from mrc_cli.app import app, handles_errors
+from schemas.config import load_config
+from services.controller.stability import StabilityReport, analyse
+
+DEFAULT_HALF_WIDTH = 0.35  # m, the shipped corridor's half width
+
+
+@app.command()
+@handles_errors
+def stability(
+    config: Annotated[
+        Path | None, typer.Option("--config", help="configuration file (TOML/YAML)")
+    ] = None,
+    half_width: Annotated[
+        float, typer.Option("--half-width", help="D, m: half the distance between the walls")
+    ] = DEFAULT_HALF_WIDTH,
+    speed: Annotated[
+        float | None, typer.Option("--speed", help="v0, m/s (default: top speed 2·u_max/C_v)")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print the report as JSON")] = False,
+) -> None:
+    """Characteristic polynomial (Eq. 13), its roots, and which of Eq. (14)/(15) hold."""
+    cfg = load_config(config)
+    v0 = speed if speed is not None else 2.0 * cfg.reference.stick_force / cfg.reference.c_v
+    report = analyse(cfg, half_width, v0)
+    if as_json:
+        typer.echo(json.dumps(report.as_dict(), indent=2))
+        return
+    _print(report)
+
+
+def _print(r: StabilityReport) -> None:
+    out = Console(highlight=False)
+    out.print(f"corridor half width D = {r.half_width:g} m, speed v0 = {r.speed:g} m/s")
+    _, c2, c1, c0 = r.coefficients
+    out.print(f"Eq. (13): s³ + {c2:.6g} s² + {c1:.6g} s + {c0:.6g}")
+    roots = ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" for z in r.roots)
+    out.print(f"roots: {roots}  ({'stable' if r.stable else 'NOT stable'})")
+    out.print(f"Eq. (14): {'holds' if r.eq14 else 'fails'}")
+    table = Table("ψ_i (deg)", "a_i (m)", "sees wall", "Eq. (15)")
+    for psi, a, seen, ok in zip(r.psi_deg, r.a, r.in_range, r.eq15, strict=True):
+        table.add_row(f"{psi:g}", f"{a:.3f}", "yes" if seen else "no", "holds" if ok else "fails")
+    out.print(table)
+    if not all(r.in_range):
+        out.print(
+            "note: a sensor that does not see the wall contributes nothing on the centreline;"
+            " Eq. (13) linearises as if it did"
+        )
+    out.print(f"C_φ = {r.c_phi:g} N m s/rad; Eq. (15) needs C_φ > {r.min_c_phi:.4g}")

@@ -1,0 +1,281 @@
+"""The controller service: `stick`, `encoders`, `ir` in; `motor`, `reference`, `odom` out.
+
+Every control period it runs the reference model and the wheel servo for each robot it
+serves. Stick input older than the stick timeout counts as released; an e-stop (a `safety`
+estop event) lets go of the sticks and brakes within v̇max.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from schemas.config import Config
+from schemas.messages import (
+    Condition,
+    EncoderReading,
+    IrScan,
+    MotorCommand,
+    Odometry,
+    ReferenceState,
+    RunEvent,
+    SafetyEvent,
+    StickInput,
+)
+from services.controller.stack import ControllerBatch, ControlStep
+from services.lockstep import LockstepError, LockstepFollower
+from services.runner import Node, StopFlag, TopicPublisher, sleep_until
+
+
+class ControllerSettings(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    robots: tuple[str, ...] = ("r1",)
+    group: str = "r1"
+    lockstep: bool = False
+    condition: Condition = "a3"  # a run start event may set another per robot
+    await_runs: bool = False  # lockstep experiments: act only on robots with a run
+    input_wait: float = 5.0  # lockstep: s to wait for a tick's encoders before failing
+
+
+@dataclass
+class _Robot:
+    name: str
+    motor: TopicPublisher[MotorCommand]
+    reference: TopicPublisher[ReferenceState]
+    odom: TopicPublisher[Odometry]
+    condition: Condition
+    sticks: deque[StickInput] = field(default_factory=deque)
+    stick: StickInput | None = None
+    stick_at: float = -1e9  # monotonic receive time of `stick`
+    encoders: EncoderReading | None = None
+    ir: IrScan | None = None
+    estop: bool = False
+    active: bool = True
+
+
+class ControllerService:
+    name = "controller"
+
+    def __init__(self, settings: ControllerSettings, cfg: Config) -> None:
+        self.s = settings
+        self.cfg = cfg
+        self.dt = cfg.timing.control_period
+        self.publish_every = max(1, round(cfg.timing.reference_period / self.dt))
+        self._lock = threading.Lock()
+        self._robots: dict[str, _Robot] = {}
+        self._poses: dict[str, tuple[float, float, float]] = {}
+        self._dirty = True
+        self._new_encoders = threading.Event()
+        self.batch: ControllerBatch | None = None
+        self.follower: LockstepFollower | None = None
+        self._n_ir = 4 * cfg.reference.m
+
+    def setup(self, node: Node) -> None:
+        for r in self.s.robots:
+            self._robots[r] = _Robot(
+                name=r,
+                motor=node.publisher("motor", robot=r),
+                reference=node.publisher("reference", robot=r),
+                odom=node.publisher("odom", robot=r),
+                condition=self.s.condition,
+                active=not self.s.await_runs,
+            )
+        wanted = set(self.s.robots).__contains__
+        node.subscribe_robots("stick", StickInput, self._on_stick, wanted)
+        node.subscribe_robots("encoders", EncoderReading, self._on_encoders, wanted)
+        node.subscribe_robots("ir", IrScan, self._on_ir, wanted)
+        node.subscribe_robots("run", RunEvent, self._on_run, wanted)
+        node.subscribe_robots("safety", SafetyEvent, self._on_safety, wanted)
+        if self.s.lockstep:
+            self.follower = LockstepFollower(node, self.s.group, self.name)
+
+    # --- inputs (bus thread) -----------------------------------------------------------
+    def _on_stick(self, robot: str, msg: StickInput) -> None:
+        with self._lock:
+            r = self._robots[robot]
+            if self.s.lockstep:
+                r.sticks.append(msg)
+            else:
+                r.stick, r.stick_at = msg, time.monotonic()
+
+    def _on_encoders(self, robot: str, msg: EncoderReading) -> None:
+        with self._lock:
+            self._robots[robot].encoders = msg
+        self._new_encoders.set()
+
+    def _on_ir(self, robot: str, msg: IrScan) -> None:
+        if len(msg.ranges) != self._n_ir:
+            return  # another sensor layout: ignored rather than misread
+        with self._lock:
+            self._robots[robot].ir = msg
+
+    def _on_run(self, robot: str, msg: RunEvent) -> None:
+        with self._lock:
+            r = self._robots[robot]
+            if msg.kind == "start":
+                r.condition, r.active = msg.condition, True
+                r.sticks.clear()
+                r.stick, r.encoders, r.ir = None, None, None
+                try:
+                    from schemas.course import load_course_text
+
+                    c = load_course_text(msg.course_text, "run start", self.cfg.robot.body_radius)
+                    self._poses[robot] = (c.start.x, c.start.y, c.start.phi)
+                except Exception:  # noqa: BLE001  (a run without a course starts odometry at 0)
+                    self._poses.pop(robot, None)
+                self._dirty = True
+            else:
+                r.active = False
+
+    def _on_safety(self, robot: str, msg: SafetyEvent) -> None:
+        if msg.kind == "estop":
+            with self._lock:
+                self._robots[robot].estop = msg.phase != "end"
+
+    # --- one control period --------------------------------------------------------------
+    def _inputs(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[bool]]:
+        robots = list(self._robots.values())
+        b = len(robots)
+        sticks = np.zeros((b, 2))
+        ranges = np.full((b, self._n_ir), np.nan)
+        counts = np.zeros((b, 2), dtype=np.int64)
+        estop = np.zeros(b, dtype=np.bool_)
+        have = []
+        timeout = self.cfg.timing.stick_timeout
+        now = time.monotonic()
+        for i, r in enumerate(robots):
+            if self.s.lockstep:
+                # Apply stick messages stamped before this tick, in order: deterministic.
+                while r.sticks and r.sticks[0].t < t - 1e-9:
+                    r.stick = r.sticks.popleft()
+                fresh = r.stick is not None and t - r.stick.t <= timeout + 1e-9
+            else:
+                fresh = r.stick is not None and now - r.stick_at <= timeout
+            if fresh and r.stick is not None and r.stick.deadman:
+                sticks[i] = (r.stick.left, r.stick.right)
+            if r.ir is not None:
+                ranges[i] = [np.nan if v is None else v for v in r.ir.ranges]
+            if r.encoders is not None:
+                counts[i] = (r.encoders.count_l, r.encoders.count_r)
+            estop[i] = r.estop
+            have.append(r.encoders is not None and r.active)
+        return sticks, ranges, counts, estop, have
+
+    def control(self, t: float, k: int) -> None:
+        with self._lock:
+            if self._dirty or self.batch is None:
+                conds = [r.condition for r in self._robots.values()]
+                poses = [self._poses.get(r, (0.0, 0.0, 0.0)) for r in self._robots]
+                self.batch = ControllerBatch(self.cfg, conds, poses)
+                self._dirty = False
+            sticks, ranges, counts, estop, have = self._inputs(t)
+        step = self.batch.step(sticks, ranges, counts, self.dt, estop)
+        self._publish(step, t, k, have, estop)
+
+    def _publish(
+        self, step: ControlStep, t: float, k: int, have: list[bool], estop: np.ndarray
+    ) -> None:
+        due = k % self.publish_every == 0
+        ref, od = step.ref, step.odom
+        for i, r in enumerate(self._robots.values()):
+            if not have[i]:
+                continue
+            r.motor.put(
+                MotorCommand(
+                    seq=r.motor.next_seq(),
+                    t=t,
+                    torque_l=float(step.torque[i, 0]),
+                    torque_r=float(step.torque[i, 1]),
+                    estop=bool(estop[i]),
+                )
+            )
+            if not due:
+                continue
+            r.reference.put(
+                ReferenceState(
+                    seq=r.reference.next_seq(),
+                    t=t,
+                    u_l=float(ref.u_l[i]),
+                    u_r=float(ref.u_r[i]),
+                    v=float(ref.v[i]),
+                    omega=float(ref.omega[i]),
+                    v_dot=float(ref.v_dot[i]),
+                    omega_dot=float(ref.omega_dot[i]),
+                    mass=float(ref.mass[i]),
+                    steer=float(ref.steer[i]),
+                    brake=float(ref.brake[i]),
+                    governor=float(ref.governor[i]),
+                    d_l=None if np.isnan(ref.d_l[i]) else float(ref.d_l[i]),
+                    d_r=None if np.isnan(ref.d_r[i]) else float(ref.d_r[i]),
+                    wheel_l=float(ref.wheel_l[i]),
+                    wheel_r=float(ref.wheel_r[i]),
+                    avoidance=bool(self.batch.modes.avoidance[i]) if self.batch else False,
+                    tumble_limit=bool(self.batch.modes.tumble[i]) if self.batch else False,
+                    condition=r.condition,
+                )
+            )
+            r.odom.put(
+                Odometry(
+                    seq=r.odom.next_seq(),
+                    t=t,
+                    x=float(od.x[i]),
+                    y=float(od.y[i]),
+                    phi=float(od.phi[i]),
+                    v=float(od.v[i]),
+                    omega=float(od.omega[i]),
+                )
+            )
+
+    # --- loops -------------------------------------------------------------------------
+    def run(self, node: Node, stop: StopFlag) -> None:
+        if self.follower is not None:
+            self._run_lockstep(node, stop)
+        else:
+            self._run_realtime(node, stop)
+
+    def _run_realtime(self, node: Node, stop: StopFlag) -> None:
+        k = 0
+        deadline = time.monotonic()
+        while not stop:
+            deadline += self.dt
+            late = time.monotonic() - deadline
+            if late > self.dt:
+                node.counters.deadline_misses += 1
+                deadline = time.monotonic()
+            sleep_until(deadline)
+            self.control(node.now(), k)
+            node.counters.ticks += 1
+            k += 1
+
+    def _wait_encoders(self, t: float, stop: StopFlag) -> None:
+        deadline = time.monotonic() + self.s.input_wait
+        while not stop:
+            with self._lock:
+                late = [
+                    r.name
+                    for r in self._robots.values()
+                    if r.active and (r.encoders is None or r.encoders.t < t - 1e-9)
+                ]
+            if not late:
+                return
+            if time.monotonic() > deadline:
+                raise LockstepError(f"controller: no encoders for t = {t:.3f} s from {', '.join(late)}")
+            self._new_encoders.wait(0.001)
+            self._new_encoders.clear()
+
+    def _run_lockstep(self, node: Node, stop: StopFlag) -> None:
+        assert self.follower is not None
+        while not stop:
+            tick = self.follower.next_tick(stop)
+            if tick is None:
+                continue
+            self._wait_encoders(tick.t, stop)
+            self.control(tick.t, tick.tick)
+            node.counters.ticks += 1
+            self.follower.done(tick)

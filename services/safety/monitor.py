@@ -1,0 +1,155 @@
+"""The safety monitor service: collisions, tumbles, slips, stale inputs, lost services, e-stop.
+
+The rules are `services.safety.rules` (the offline report uses the same). Each occurrence is
+a `safety` event on the robot's key, with a start and an end. When the controller or the
+simulator (the sensors) is lost, or the sensor or motor topics go stale during a trial, it
+asserts an e-stop (a `safety` estop start) and releases it when they are back.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+from pydantic import BaseModel, ConfigDict
+
+from schemas.config import Config
+from schemas.messages import RunEvent, SafetyEvent, TruthState
+from schemas.topics import parse_alive
+from services.runner import Node, StopFlag, TopicPublisher
+from services.safety.rules import Occurrence, SafetyRules, StaleWatch
+
+STALE_TOPICS = ("stick", "encoders", "ir", "motor", "truth")
+ESTOP_ON_STALE = frozenset({"encoders", "ir", "motor"})
+ESTOP_ON_LOST = frozenset({"controller", "simulator"})
+
+
+class SafetySettings(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    robots: tuple[str, ...] = ()  # empty: every robot seen on the bus
+    stale_timeout: float | None = None  # s; default cfg.timing.stale_timeout
+    check_period: float = 0.02  # s between stale checks
+
+
+@dataclass
+class _Robot:
+    name: str
+    pub: TopicPublisher[SafetyEvent]
+    rules: SafetyRules
+    stale: StaleWatch
+    in_trial: bool = True
+    estop_reasons: set[str] = field(default_factory=set)
+
+
+class SafetyMonitor:
+    name = "safety"
+
+    def __init__(self, settings: SafetySettings, cfg: Config) -> None:
+        self.s = settings
+        self.cfg = cfg
+        self._lock = threading.Lock()
+        self._robots: dict[str, _Robot] = {}
+        self._node: Node | None = None
+        self._lost: dict[str, set[str]] = {}  # group/robot -> lost services
+
+    def setup(self, node: Node) -> None:
+        self._node = node
+        wanted = (lambda r: r in self.s.robots) if self.s.robots else None
+        node.subscribe_robots("truth", TruthState, self._on_truth, wanted)
+        node.subscribe_robots("run", RunEvent, self._on_run, wanted)
+        for name in STALE_TOPICS:
+            if name == "truth":
+                continue
+            node.bus.subscribe(f"mrc/*/{name}", self._on_any)
+        node.bus.watch_alive("mrc/*/alive/*", self._on_alive)
+
+    def _robot(self, name: str) -> _Robot:
+        r = self._robots.get(name)
+        if r is None:
+            assert self._node is not None
+            timeout = self.s.stale_timeout or self.cfg.timing.stale_timeout
+            r = _Robot(
+                name=name,
+                pub=self._node.publisher("safety", robot=name),
+                rules=SafetyRules(self.cfg),
+                stale=StaleWatch(dict.fromkeys(STALE_TOPICS, timeout)),
+            )
+            self._robots[name] = r
+        return r
+
+    def _emit(self, r: _Robot, occ: list[Occurrence]) -> None:
+        for o in occ:
+            r.pub.put(o.event(r.pub.next_seq()))
+
+    def _on_truth(self, robot: str, msg: TruthState) -> None:
+        with self._lock:
+            r = self._robot(robot)
+            r.stale.seen("truth", time.monotonic())
+            self._emit(r, r.rules.feed(msg))
+
+    def _on_any(self, key: str, payload: bytes) -> None:
+        parts = key.split("/")
+        if len(parts) != 3 or (self.s.robots and parts[1] not in self.s.robots):
+            return
+        with self._lock:
+            self._robot(parts[1]).stale.seen(parts[2], time.monotonic())
+
+    def _on_run(self, robot: str, msg: RunEvent) -> None:
+        with self._lock:
+            r = self._robot(robot)
+            if msg.kind == "start":
+                r.rules = SafetyRules(self.cfg)
+                r.stale = StaleWatch(dict(r.stale.timeouts))
+                r.in_trial = True
+            else:
+                r.in_trial = False  # a finished robot going quiet is not stale
+
+    def _on_alive(self, key: str, up: bool) -> None:
+        parsed = parse_alive(key)
+        if parsed is None:
+            return
+        group, service = parsed
+        if service not in ESTOP_ON_LOST:
+            return
+        with self._lock:
+            lost = self._lost.setdefault(group, set())
+            if up:
+                lost.discard(service)
+            else:
+                lost.add(service)
+            targets = [r for r in self._robots.values() if r.name == group or group == "*"]
+            if not targets:
+                targets = list(self._robots.values()) if self.s.robots == () else []
+            now = self._node.now() if self._node else 0.0
+            for r in targets:
+                kind_detail = f"{service} {'back' if up else 'lost'} (group {group})"
+                self._emit(
+                    r, [Occurrence("service_lost", "end" if up else "start", now, kind_detail)]
+                )
+                self._set_estop(r, f"lost:{service}", not up, now)
+
+    def _set_estop(self, r: _Robot, reason: str, on: bool, now: float) -> None:
+        was = bool(r.estop_reasons)
+        (r.estop_reasons.add if on else r.estop_reasons.discard)(reason)
+        if bool(r.estop_reasons) != was:
+            phase = "start" if r.estop_reasons else "end"
+            detail = ", ".join(sorted(r.estop_reasons)) or f"cleared ({reason})"
+            self._emit(r, [Occurrence("estop", phase, now, detail)])
+
+    def check(self, now_wall: float, now: float) -> None:
+        with self._lock:
+            for r in self._robots.values():
+                if not r.in_trial:
+                    continue
+                occ = r.stale.check(now_wall)
+                for o in occ:
+                    self._emit(r, [Occurrence(o.kind, o.phase, now, o.detail, o.value)])
+                for topic in ESTOP_ON_STALE:
+                    self._set_estop(r, f"stale:{topic}", topic in r.stale.stale, now)
+
+    def run(self, node: Node, stop: StopFlag) -> None:
+        while not stop:
+            stop.event.wait(self.s.check_period)
+            self.check(time.monotonic(), node.now())

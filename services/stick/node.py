@@ -1,0 +1,284 @@
+"""The stick reader service: a source (gamepad, keyboard, script, synthetic operator) -> `stick`.
+
+Publishes at the stick period, and an explicit zero (deadman released) when the source lets
+go, finishes or the service stops. Synthetic operators watch `truth`, as a person watches
+the robot; a batch of them steps together. With `--source run` each robot's operator comes
+from its `run` start event (an experiment).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from schemas.config import Config
+from schemas.course import Course, load_course
+from schemas.messages import RunEvent, StickInput, TruthState
+from services.lockstep import LockstepError, LockstepFollower
+from services.runner import Node, StopFlag, TopicPublisher, sleep_until
+from services.stick.source import RELEASED, StickSample, StickSource, StickSourceError
+from services.trial import TrialSpec
+
+
+class StickSettings(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    robots: tuple[str, ...] = ("r1",)
+    group: str = "r1"
+    lockstep: bool = False
+    source: str = "operator:1"  # operator[:N] | script:FILE | keyboard | gamepad[:DEVICE] | run
+    course: str = "corridor"  # what a synthetic operator drives, unless a run start says
+    seed: int = 0
+    truth_wait: float = 5.0  # lockstep: s to wait for the tick's truth before failing
+
+
+def open_source(spec: str) -> StickSource:
+    """A human-driven source from its spec (operators are handled as a batch elsewhere)."""
+    kind, _, arg = spec.partition(":")
+    if kind == "script":
+        from services.stick.script import load_script
+
+        return load_script(arg)
+    if kind == "keyboard":
+        from services.stick.keyboard import KeyboardSource
+
+        return KeyboardSource()
+    if kind == "gamepad":
+        from services.stick.gamepad import open_gamepad
+
+        return open_gamepad(arg or None)
+    raise StickSourceError(
+        f"--source {spec!r}: use operator[:N], script:FILE, keyboard, gamepad[:DEVICE] or run"
+    )
+
+
+def operator_number(spec: str) -> int | None:
+    """3 for 'operator:3' or '3'; 1 for 'operator'; None for other sources."""
+    if spec.isdigit():
+        return int(spec)
+    kind, _, arg = spec.partition(":")
+    if kind == "operator":
+        if arg and not arg.isdigit():
+            raise StickSourceError(f"--source {spec!r}: operator takes a profile number 1-10")
+        return int(arg) if arg else 1
+    return None
+
+
+@dataclass
+class _Robot:
+    name: str
+    pub: TopicPublisher[StickInput]
+    spec: str  # source spec
+    label: str
+    truth: TruthState | None = None
+    active: bool = True
+    released_sent: bool = False
+
+
+class Operators:
+    """A batch of synthetic operators, one per robot index given."""
+
+    def __init__(self, cfg: Config, course: Course, rows: list[tuple[int, int, list[int]]]) -> None:
+        from services.operator.model import OperatorBatch
+        from services.operator.profiles import profile
+
+        self.index = [i for i, _, _ in rows]
+        seeds = [int(np.random.SeedSequence(s).generate_state(1)[0]) for _, _, s in rows]
+        self.batch = OperatorBatch([profile(n) for _, n, _ in rows], course, cfg, seeds)
+
+    def step(self, t: float, truths: list[TruthState | None]) -> tuple[np.ndarray, np.ndarray]:
+        obs = np.array(
+            [
+                (tr.x, tr.y, tr.phi, tr.v, tr.omega) if tr is not None else (np.nan,) * 5
+                for tr in truths
+            ]
+        ).reshape(-1, 5)
+        return self.step_arrays(t, obs)
+
+    def step_arrays(self, t: float, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sticks from observations (B, 5): x, y, phi, v, omega."""
+        left, right = self.batch.step(t, obs[:, 0], obs[:, 1], obs[:, 2], obs[:, 3], obs[:, 4])
+        return np.asarray(left, dtype=np.float64), np.asarray(right, dtype=np.float64)
+
+
+class StickService:
+    name = "stick"
+
+    def __init__(self, settings: StickSettings, cfg: Config) -> None:
+        self.s = settings
+        self.cfg = cfg
+        self._lock = threading.Lock()
+        self._robots: dict[str, _Robot] = {}
+        self._specs: dict[str, TrialSpec] = {}
+        self._sources: dict[str, StickSource] = {}
+        self._operators: Operators | None = None
+        self._dirty = True
+        self.follower: LockstepFollower | None = None
+        self.period_ticks = max(1, round(cfg.timing.stick_period / cfg.timing.control_period))
+
+    def setup(self, node: Node) -> None:
+        if self.s.source != "run":
+            n = operator_number(self.s.source)
+            if n is None:
+                open_source(self.s.source).close()  # refuse a bad source before going up
+            else:
+                load_course(self.s.course, self.cfg.robot.body_radius)
+        for r in self.s.robots:
+            self._robots[r] = _Robot(
+                name=r,
+                pub=node.publisher("stick", robot=r),
+                spec=self.s.source,
+                label=self.s.source,
+                active=self.s.source != "run",
+            )
+        wanted = set(self.s.robots).__contains__
+        node.subscribe_robots("truth", TruthState, self._on_truth, wanted)
+        node.subscribe_robots("run", RunEvent, self._on_run, wanted)
+        if self.s.lockstep:
+            self.follower = LockstepFollower(node, self.s.group, self.name)
+
+    def _on_truth(self, robot: str, msg: TruthState) -> None:
+        with self._lock:
+            self._robots[robot].truth = msg
+
+    def _on_run(self, robot: str, msg: RunEvent) -> None:
+        with self._lock:
+            r = self._robots[robot]
+            if msg.kind == "start":
+                self._specs[robot] = TrialSpec.from_event(robot, msg, self.cfg.robot.body_radius)
+                if self.s.source == "run":
+                    r.spec = (
+                        msg.operator if not msg.operator.isdigit() else f"operator:{msg.operator}"
+                    )
+                    r.label = r.spec
+                r.active, r.released_sent, r.truth = True, False, None
+                self._dirty = True
+            else:
+                r.active = False
+
+    # --- sources -----------------------------------------------------------------------
+    def _rebuild(self) -> None:
+        """(Re)open each robot's source; operators of one course form one batch."""
+        for src in self._sources.values():
+            src.close()
+        self._sources.clear()
+        rows: list[tuple[int, int, list[int]]] = []
+        course: Course | None = None
+        for i, r in enumerate(self._robots.values()):
+            n = operator_number(r.spec)
+            spec = self._specs.get(r.name)
+            if n is None:
+                self._sources[r.name] = open_source(r.spec)
+                continue
+            if spec is not None:
+                course = spec.course
+                rows.append((i, n, spec.seed_for("operator")))
+            else:
+                course = course or load_course(self.s.course, self.cfg.robot.body_radius)
+                rows.append((i, n, [self.s.seed, n, 2]))
+        self._operators = Operators(self.cfg, course, rows) if rows and course else None
+        self._dirty = False
+
+    def _samples(self, t: float) -> list[StickSample]:
+        with self._lock:
+            if self._dirty:
+                self._rebuild()
+            robots = list(self._robots.values())
+            truths = [r.truth for r in robots]
+        out = [RELEASED] * len(robots)
+        if self._operators is not None:
+            idx = self._operators.index
+            left, right = self._operators.step(t, [truths[i] for i in idx])
+            for j, i in enumerate(idx):
+                seen = truths[i] is not None
+                out[i] = StickSample(float(left[j]), float(right[j]), seen) if seen else RELEASED
+        for i, r in enumerate(robots):
+            src = self._sources.get(r.name)
+            if src is not None:
+                out[i] = RELEASED if src.finished(t) else src.read(t)
+        return out
+
+    def publish(self, t: float) -> None:
+        for r, sample in zip(self._robots.values(), self._samples(t), strict=True):
+            if not r.active:
+                if not r.released_sent:
+                    self._put(r, t, RELEASED)
+                    r.released_sent = True
+                continue
+            self._put(r, t, sample if sample.deadman else RELEASED)
+
+    def _put(self, r: _Robot, t: float, s: StickSample) -> None:
+        r.pub.put(
+            StickInput(
+                seq=r.pub.next_seq(),
+                t=t,
+                left=s.left,
+                right=s.right,
+                deadman=s.deadman,
+                source=r.label,
+            )
+        )
+
+    def release_all(self, t: float) -> None:
+        """An explicit zero on every robot (the service is stopping)."""
+        for r in self._robots.values():
+            self._put(r, t, RELEASED)
+
+    # --- loops -------------------------------------------------------------------------
+    def run(self, node: Node, stop: StopFlag) -> None:
+        try:
+            if self.follower is not None:
+                self._run_lockstep(node, stop)
+            else:
+                self._run_realtime(node, stop)
+        finally:
+            self.release_all(node.now())
+            for src in self._sources.values():
+                src.close()
+
+    def _run_realtime(self, node: Node, stop: StopFlag) -> None:
+        period = self.cfg.timing.stick_period
+        deadline = time.monotonic()
+        while not stop:
+            deadline += period
+            if deadline < time.monotonic() - period:
+                node.counters.deadline_misses += 1
+                deadline = time.monotonic()
+            sleep_until(deadline)
+            self.publish(node.now())
+            node.counters.ticks += 1
+
+    def _wait_truth(self, t: float, stop: StopFlag) -> None:
+        """Lockstep: the operators must see the tick's truth (it precedes the clock)."""
+        deadline = time.monotonic() + self.s.truth_wait
+        while not stop:
+            with self._lock:
+                late = [
+                    r.name
+                    for r in self._robots.values()
+                    if r.active
+                    and operator_number(r.spec) is not None
+                    and (r.truth is None or r.truth.t < t - 1e-9)
+                ]
+            if not late:
+                return
+            if time.monotonic() > deadline:
+                raise LockstepError(f"stick: no truth for t = {t:.3f} s from {', '.join(late)}")
+            time.sleep(0.0002)
+
+    def _run_lockstep(self, node: Node, stop: StopFlag) -> None:
+        assert self.follower is not None
+        while not stop:
+            tick = self.follower.next_tick(stop)
+            if tick is None:
+                continue
+            if tick.tick % self.period_ticks != 0:
+                continue
+            self._wait_truth(tick.t, stop)
+            self.publish(tick.t)
+            node.counters.ticks += 1
+            self.follower.done(tick)

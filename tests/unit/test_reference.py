@@ -1,0 +1,398 @@
+"""Reference model against Eq. (3)-(5), (20), DESIGN §4's interpretations and a4's governor."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from schemas.config import Config
+from schemas.errors import ConfigError
+from services.controller.reference import (
+    FloatArray,
+    Modes,
+    RefOutput,
+    RefParams,
+    RefState,
+    condition_modes,
+    governor_limit,
+    reference_step,
+)
+
+CFG = Config()
+P = RefParams.from_config(CFG)
+DT = CFG.timing.control_period
+NS = P.layout.count  # 8 sensors
+A2 = condition_modes(["a2"])
+
+
+def nothing(b: int = 1) -> FloatArray:
+    return np.full((b, NS), np.nan)
+
+
+def one(x: float) -> FloatArray:
+    return np.array([x])
+
+
+def step(
+    modes: Modes, v: float, sl: float, sr: float, ranges: FloatArray, omega: float = 0.0
+) -> tuple[RefState, RefOutput]:
+    return reference_step(P, modes, RefState(one(v), one(omega)), one(sl), one(sr), ranges, DT)
+
+
+# --- Eq. (3)-(5) without avoidance ------------------------------------------------------------
+
+
+def test_a1_constant_sticks_match_closed_form() -> None:
+    sl, sr = 0.3, 0.9
+    u_l, u_r = sl * P.stick_force, sr * P.stick_force
+    modes = condition_modes(["a1"])
+    s = RefState.zeros(1)
+    ranges = np.full((1, NS), 0.05)  # a1 ignores the sensors
+    for k in range(1, 2001):
+        s, out = reference_step(P, modes, s, one(sl), one(sr), ranges, DT)
+        t = k * DT
+        if k % 250 == 0:
+            v = (u_r + u_l) / P.c_v * (1 - math.exp(-P.c_v * t / P.mass0))
+            w = (u_r - u_l) * P.half_track / P.c_phi * (1 - math.exp(-P.c_phi * t / P.inertia))
+            np.testing.assert_allclose(s.v, v, rtol=1e-9)
+            np.testing.assert_allclose(s.omega, w, rtol=1e-9)
+    assert out.mass[0] == P.mass0
+    assert out.brake[0] == 0.0
+    assert out.steer[0] == 0.0
+
+
+def test_eq5_wheel_references() -> None:
+    s, out = step(A2, 0.4, 0.2, 0.7, nothing(), omega=0.3)
+    np.testing.assert_allclose(out.wheel_l, (s.v - P.half_track * s.omega) / P.wheel_radius)
+    np.testing.assert_allclose(out.wheel_r, (s.v + P.half_track * s.omega) / P.wheel_radius)
+
+
+def test_mean_accelerations_are_consistent_with_the_state() -> None:
+    s, out = step(A2, 0.4, 0.2, 0.7, nothing(), omega=0.3)
+    np.testing.assert_allclose(s.v, 0.4 + out.v_dot * DT, rtol=1e-12)
+    np.testing.assert_allclose(s.omega, 0.3 + out.omega_dot * DT, rtol=1e-12)
+
+
+# --- Eq. (3)-(4) single sensors ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("index", range(4))  # the four front sensors
+@pytest.mark.parametrize("d", [0.05, 0.12, 0.29])
+def test_single_front_sensor_magnitudes(index: int, d: float) -> None:
+    ranges = nothing()
+    ranges[0, index] = d
+    _, out = step(A2, 0.5, 0.5, 0.5, ranges)
+    mag = d ** (-1.0 / P.n)
+    left = index < P.layout.m
+    assert out.brake[0] == pytest.approx(P.beta * mag, rel=1e-12)
+    # Eq. (3): +α/d_r − α/d_l, so an obstacle on the left turns the robot right (CW).
+    assert out.steer[0] == pytest.approx((-1.0 if left else 1.0) * P.alpha * mag, rel=1e-12)
+    assert (out.d_l[0] if left else out.d_r[0]) == d
+    assert math.isnan(out.d_r[0] if left else out.d_l[0])
+
+
+def test_nan_contributes_nothing() -> None:
+    _, none = step(A2, 0.5, 0.5, 0.5, nothing())
+    assert none.brake[0] == 0.0
+    assert none.steer[0] == 0.0
+    ranges = nothing()
+    ranges[0, 1] = 0.1
+    _, single = step(A2, 0.5, 0.5, 0.5, ranges)
+    assert single.brake[0] == pytest.approx(P.beta * 0.1 ** (-1 / P.n))
+
+
+@pytest.mark.parametrize("raw", [0.0, 0.01, -1.0])
+def test_clamp_at_range_min(raw: float) -> None:
+    ranges = nothing()
+    ranges[0, 0] = raw
+    _, out = step(A2, 0.5, 0.5, 0.5, ranges)
+    assert np.isfinite(out.brake[0])
+    assert out.brake[0] == pytest.approx(P.beta * P.range_min ** (-1 / P.n))
+    assert out.d_l[0] == P.range_min
+
+
+def test_reverse_uses_rear_sensors_and_turns_away() -> None:
+    lay = P.layout
+    front = nothing()
+    front[0, : 2 * lay.m] = 0.1
+    _, out = step(A2, -0.5, -0.5, -0.5, front)
+    assert out.brake[0] == 0.0
+    assert out.steer[0] == 0.0
+    rear_left = nothing()
+    rear_left[0, lay.rear_left.start] = 0.1
+    _, out = step(A2, -0.5, -0.5, -0.5, rear_left)
+    mag = 0.1 ** (-1 / P.n)
+    assert out.brake[0] == pytest.approx(P.beta * mag)
+    # Reversing with an obstacle behind on the left: CCW swings the rear to the right.
+    assert out.steer[0] == pytest.approx(P.alpha * mag)
+    assert out.d_l[0] == 0.1
+    # The brake opposes travel: it slows the reversing robot (v_dot > 0 beyond the drive).
+    _, free = step(A2, -0.5, -0.5, -0.5, nothing())
+    assert out.v_dot[0] > free.v_dot[0]
+
+
+def test_at_rest_side_follows_sticks_and_no_drive_means_nothing() -> None:
+    lay = P.layout
+    ranges = nothing()
+    ranges[0, lay.rear_right.start] = 0.1
+    _, fwd = step(A2, 0.0, 0.5, 0.5, ranges)
+    assert fwd.brake[0] == 0.0  # driving forward: rear sensors inactive
+    _, rev = step(A2, 0.0, -0.5, -0.5, ranges)
+    assert rev.brake[0] > 0.0
+    ranges[0, :] = 0.05
+    _, still = step(A2, 0.0, 0.5, -0.5, ranges)  # turning on the spot: u_r + u_l = 0
+    assert (still.brake[0], still.steer[0]) == (0.0, 0.0)
+
+
+# --- the brake brakes -------------------------------------------------------------------------
+
+
+def test_brake_at_rest_only_cancels_the_drive() -> None:
+    walls = np.full((1, NS), 0.05)
+    s, out = step(A2, 0.0, 1.0, 1.0, walls)
+    assert s.v[0] == 0.0
+    assert out.brake[0] == pytest.approx(2 * P.stick_force)
+
+
+def test_brake_does_not_reverse_within_a_step() -> None:
+    walls = np.full((1, NS), 0.04)
+    for dt in (DT, 0.05):
+        s, _ = reference_step(P, A2, RefState(one(0.01), one(0.0)), one(0.0), one(0.0), walls, dt)
+        assert s.v[0] == 0.0
+        s, _ = reference_step(P, A2, RefState(one(-0.01), one(0.0)), one(0.0), one(0.0), walls, dt)
+        assert s.v[0] == 0.0
+
+
+def test_operator_may_reverse_through_zero() -> None:
+    walls = np.full((1, NS), 0.04)
+    s, _ = reference_step(P, A2, RefState(one(0.001), one(0.0)), one(-1.0), one(-1.0), walls, 0.01)
+    assert s.v[0] < 0.0
+    # After zero only the sticks act for the rest of the step: |v| below u/C_v·(1−e^(−dt/τ)).
+    assert -s.v[0] < 2 * P.stick_force / P.c_v * -math.expm1(-0.01 * P.c_v / P.mass0)
+
+
+# --- Eq. (20) tumble limit --------------------------------------------------------------------
+
+
+def test_tumble_mass_is_eq20_with_magnitude() -> None:
+    a3 = condition_modes(["a3"])
+    _, out = step(a3, 0.0, 1.0, 1.0, nothing())
+    assert out.mass[0] == pytest.approx(2 * P.stick_force / P.accel_limit)
+    assert abs(out.v_dot[0]) <= P.accel_limit
+    _, slow = step(a3, 0.0, 0.2, 0.2, nothing())
+    assert slow.mass[0] == P.mass0
+
+
+ranges_st = hnp.arrays(
+    np.float64,
+    (NS,),
+    elements=st.one_of(st.just(math.nan), st.floats(-0.1, 0.5, allow_nan=False)),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    sl=st.floats(-1, 1),
+    sr=st.floats(-1, 1),
+    v=st.floats(-2, 2),
+    w=st.floats(-5, 5),
+    ranges=ranges_st,
+    cond=st.sampled_from(["a3", "a4"]),
+    dt=st.sampled_from([DT, 0.005, 0.02]),
+)
+def test_tumble_limit_holds_for_any_input(
+    sl: float, sr: float, v: float, w: float, ranges: FloatArray, cond: str, dt: float
+) -> None:
+    s, out = reference_step(
+        P, condition_modes([cond]), RefState(one(v), one(w)), one(sl), one(sr), ranges[None], dt
+    )
+    assert abs(out.v_dot[0]) <= P.accel_limit * (1 + 1e-9)
+    assert np.isfinite(s.v).all()
+    assert np.isfinite(s.omega).all()
+    assert out.brake[0] >= 0.0
+    assert out.governor[0] >= 0.0
+
+
+# --- a4 governor ------------------------------------------------------------------------------
+
+
+def test_governor_limit_stops_within_the_room() -> None:
+    room = np.array([0.0, 0.05, 0.2, 1.0])
+    v = governor_limit(P, room)
+    a, lag = P.governor_decel, P.governor_lag
+    np.testing.assert_allclose(v * lag + v**2 / (2 * a), room, atol=1e-12)
+    assert governor_limit(P, np.array([-0.1]))[0] == 0.0
+
+
+def test_governor_is_continuous_when_a_reading_appears() -> None:
+    a4 = condition_modes(["a4"])
+    edge = nothing()
+    edge[0, 0] = P.range_max
+    _, seen = step(a4, 1.0, 1.0, 1.0, edge)
+    _, unseen = step(a4, 1.0, 1.0, 1.0, nothing())
+    assert seen.governor[0] == pytest.approx(unseen.governor[0], rel=1e-12)
+    assert unseen.governor[0] > 0.0  # 1 m/s is near the limit of what the sensing range stops
+
+
+def test_governor_is_negligible_well_below_the_limit() -> None:
+    _, out = step(condition_modes(["a4"]), 0.3, 0.5, 0.5, nothing())
+    assert out.governor[0] < 1e-6
+
+
+# --- batch -------------------------------------------------------------------------------------
+
+
+def test_batch_equals_single_calls() -> None:
+    rng = np.random.default_rng(7)
+    b = 6
+    conds = ["a1", "a2", "a3", "a4", "a2", "a4"]
+    modes = condition_modes(conds)
+    state = RefState(rng.uniform(-1.5, 1.5, b), rng.uniform(-2, 2, b))
+    singles = [RefState(state.v[i : i + 1], state.omega[i : i + 1]) for i in range(b)]
+    for _ in range(20):
+        sl, sr = rng.uniform(-1, 1, b), rng.uniform(-1, 1, b)
+        ranges = rng.uniform(0.02, 0.32, (b, NS))
+        ranges[rng.random((b, NS)) < 0.4] = np.nan
+        state, out = reference_step(P, modes, state, sl, sr, ranges, DT)
+        for i in range(b):
+            singles[i], o1 = reference_step(
+                P,
+                condition_modes([conds[i]]),
+                singles[i],
+                sl[i : i + 1],
+                sr[i : i + 1],
+                ranges[i : i + 1],
+                DT,
+            )
+            for name in ("v", "omega", "v_dot", "mass", "steer", "brake", "governor", "d_l"):
+                np.testing.assert_array_equal(getattr(out, name)[i], getattr(o1, name)[0])
+
+
+def test_condition_modes() -> None:
+    m = condition_modes(["a1", "a2", "a3", "a4"])
+    assert m.avoidance.tolist() == [False, True, True, True]
+    assert m.tumble.tolist() == [False, False, True, True]
+    assert m.governor.tolist() == [False, False, False, True]
+    with pytest.raises(ConfigError, match=r"conditions.*\[1\].*'a5'"):
+        condition_modes(["a1", "a5"])
+
+
+def test_restart_from_measured_speeds() -> None:
+    s = RefState.from_measured(np.array([0.7, math.nan]), np.array([0.1, 0.2]))
+    assert s.v.tolist() == [0.7, 0.0]
+    assert s.omega.tolist() == [0.1, 0.2]
+
+
+# --- scenarios with reference-only kinematics ---------------------------------------------------
+
+
+def wall_ahead_ranges(gap: FloatArray) -> FloatArray:
+    """Ideal readings of a wall across the path `gap` m ahead of each robot's centre."""
+    c = np.cos(P.layout.angles)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = gap[:, None] / c[None, :] - P.body_radius
+    d = np.where(c[None, :] > 0, d, np.nan)
+    return np.where(d <= P.range_max, d, np.nan)
+
+
+def test_dead_end_full_sticks() -> None:
+    conds = ["a1", "a2", "a3", "a4"]
+    modes = condition_modes(conds)
+    b = len(conds)
+    wall = 5.0
+    s = RefState.zeros(b)
+    x = np.zeros(b)
+    full = np.ones(b)
+    peak = np.zeros(b)
+    hit_speed = np.full(b, np.nan)
+    least = np.full(b, np.inf)
+    top = np.zeros(b)
+    ranges = nothing(b)
+    next_ir = 0.0
+    gov_prev = np.zeros(b)
+    gov_jump = 0.0
+    for k in range(6000):
+        if k * DT >= next_ir - 1e-12:  # new IR values every sensors.period
+            ranges = wall_ahead_ranges(wall - x)
+            next_ir += CFG.sensors.period
+        v0 = s.v
+        s, out = reference_step(P, modes, s, full, full, ranges, DT)
+        x = x + 0.5 * (v0 + s.v) * DT
+        peak = np.maximum(peak, np.abs(out.v_dot))
+        top = np.maximum(top, s.v)
+        clear = wall - x - P.body_radius
+        hit_speed = np.where(np.isnan(hit_speed) & (clear <= 0), s.v, hit_speed)
+        least = np.minimum(least, clear)
+        gov_jump = max(gov_jump, float(np.abs(out.governor - gov_prev).max()))
+        gov_prev = out.governor
+    for i, c in enumerate(conds):
+        print(
+            f"dead end {c}: peak |v_dot| {peak[i]:.2f} m/s², least clearance {least[i]:.3f} m,"
+            f" speed at the wall {hit_speed[i]:.2f} m/s"
+        )
+    print(f"dead end a4: top speed {top[3]:.3f} m/s, largest governor change {gov_jump:.2f} N/step")
+    tip = CFG.object.tip_accel
+    assert not np.isnan(hit_speed[0])  # a1 drives into the wall
+    assert least[1] > 0.0  # a2 stops short ...
+    assert peak[1] > 2.5 * tip  # ... braking hard enough to tip the object
+    assert peak[2] <= P.accel_limit * (1 + 1e-9)  # a3 keeps the limit ...
+    assert hit_speed[2] > 0.8  # ... but reaches the wall at speed
+    assert least[3] > 0.02  # a4 never touches the wall
+    assert peak[3] <= P.accel_limit * (1 + 1e-6)
+    assert s.v[3] == 0.0  # and stands still in front of it, sticks still full
+    assert 0.9 < top[3] < 1.2  # governed well below a3's 1.6 m/s
+    # A felt limit, not a jolt: the governor moves by little per step (Eq. 4's brake jumps
+    # by 2·13.5 N the moment the wall comes into range).
+    assert gov_jump < 3.0
+
+
+def corridor_ranges(y: FloatArray, phi: FloatArray, half: float) -> FloatArray:
+    """Ideal readings of two walls y = ±half for robots at lateral y heading phi."""
+    a = phi[:, None] + P.layout.angles[None, :]
+    sn = np.sin(a)
+    sy = y[:, None] + P.body_radius * sn
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.where(sn > 0, (half - sy) / sn, np.where(sn < 0, (-half - sy) / sn, np.inf))
+    return np.where(d <= P.range_max, d, np.nan)
+
+
+def test_corridor_centreline_sees_nothing() -> None:
+    r = corridor_ranges(np.zeros(1), np.zeros(1), 0.35)
+    assert np.isnan(r).all()
+
+
+def test_corridor_converges_toward_centreline() -> None:
+    # Forward from near the left wall angled toward it; reversing from near the right wall
+    # (rear sensors, steering times the sign of travel). One batch, both robots in a2.
+    half = 0.35
+    stick = np.array([0.5, -0.4])
+    y = np.array([0.15, -0.12])
+    phi = np.array([0.2, 0.15])
+    y0 = y.copy()
+    modes = condition_modes(["a2", "a2"])
+    s = RefState.zeros(2)
+    ranges = nothing(2)
+    next_ir = 0.0
+    late = np.zeros(2)
+    for k in range(8000):
+        if k * DT >= next_ir - 1e-12:
+            ranges = corridor_ranges(y, phi, half)
+            next_ir += CFG.sensors.period
+        v0, w0 = s.v, s.omega
+        s, _ = reference_step(P, modes, s, stick, stick, ranges, DT)
+        vm, wm = 0.5 * (v0 + s.v), 0.5 * (w0 + s.omega)
+        y = y + vm * np.sin(phi + 0.5 * wm * DT) * DT
+        phi = phi + wm * DT
+        assert (half - np.abs(y) - P.body_radius > 0.0).all()  # never touches a wall
+        if k >= 4000:
+            late = np.maximum(late, np.abs(y))
+    assert (late < 0.05).all()
+    assert (late < np.abs(y0) / 2).all()
+    assert (np.abs(phi) < 0.05).all()
+    top = np.abs(stick) * 2 * P.stick_force / P.c_v
+    assert (np.abs(s.v) > 0.5 * top).all()  # not braked to a stand

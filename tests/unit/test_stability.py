@@ -1,0 +1,67 @@
+"""Eq. (13)-(15): coefficients by hand, the defaults' Eq. (15), the least C_φ."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from schemas.config import Config, ReferenceParams
+from schemas.errors import ConfigError
+from services.controller.stability import analyse
+
+
+def test_coefficients_match_eq13_by_hand() -> None:
+    cfg = Config(reference=ReferenceParams(m=1, sensor_angles_deg=(45.0,), alpha=2.0, n=2))
+    D, v0 = 0.3, 0.5
+    r = analyse(cfg, D, v0)
+    inertia, C, R = 0.056, 3.0, 0.11
+    psi = math.radians(45.0)
+    a = D / math.cos(psi) - R
+    b = D * math.sin(psi) / math.cos(psi) ** 2
+    c = 1 / math.cos(psi)
+    p = 0.5 * a**-1.5  # (1/n) a^(−(n+1)/n), n = 2
+    expected = [1.0, C / inertia, 2 / inertia * 2.0 * p * b, 2 * v0 / inertia * 2.0 * p * c]
+    np.testing.assert_allclose(r.coefficients, expected, rtol=1e-12)
+    assert r.p[0] == pytest.approx(p)
+    # p is the slope of d^(−1/n) at a (Eq. 8).
+    h = 1e-6
+    assert -(((a + h) ** -0.5 - (a - h) ** -0.5) / (2 * h)) == pytest.approx(p, rel=1e-6)
+    np.testing.assert_allclose(np.poly(np.array(r.roots)).real, expected, rtol=1e-9)
+    assert r.eq14 == (C / inertia * 2.0 * p * b - v0 * 2.0 * p * c > 0)
+
+
+def test_defaults_on_the_shipped_corridor() -> None:
+    cfg = Config()
+    v0 = 2 * cfg.reference.stick_force / cfg.reference.c_v
+    r = analyse(cfg, 0.35, v0)
+    assert r.eq15 == (True, True)
+    assert r.eq14
+    assert r.stable
+    assert r.in_range == (False, False)  # the centreline is blind, as DESIGN §4 asks
+    psi = np.radians(cfg.reference.sensor_angles_deg)
+    inertia = cfg.robot.inertia
+    expected = float(np.max(inertia * v0 * np.cos(psi) / (0.35 * np.sin(psi))))
+    assert r.min_c_phi == pytest.approx(expected)
+
+
+def test_eq15_fails_below_min_c_phi_and_is_sufficient_for_eq14() -> None:
+    base = analyse(Config(), 0.2, 3.0)
+    just_below = Config(reference=ReferenceParams(c_phi=base.min_c_phi * 0.99))
+    assert not all(analyse(just_below, 0.2, 3.0).eq15)
+    above = Config(reference=ReferenceParams(c_phi=base.min_c_phi * 1.01))
+    r = analyse(above, 0.2, 3.0)
+    assert all(r.eq15)
+    assert r.eq14
+    assert r.stable
+
+
+@pytest.mark.parametrize(
+    ("d", "v", "field"),
+    [(0.0, 1.0, "half_width"), (0.05, 1.0, "half_width"), (0.35, -1.0, "speed"),
+     (0.35, math.nan, "speed")],
+)  # fmt: skip
+def test_bad_arguments_name_the_field(d: float, v: float, field: str) -> None:
+    with pytest.raises(ConfigError, match=field):
+        analyse(Config(), d, v)
