@@ -59,7 +59,12 @@ def run_inprocess(
     start = (course.start.x, course.start.y, course.start.phi)
     ctrl = ControllerBatch(cfg, [s.condition for s in specs], [start] * b)
     ops = Operators(
-        cfg, course, [(i, int(n or 0), s.seed_for("operator")) for i, (s, n) in enumerate(zip(specs, numbers, strict=True))]
+        cfg,
+        course,
+        [
+            (i, int(n or 0), s.seed_for("operator"))
+            for i, (s, n) in enumerate(zip(specs, numbers, strict=True))
+        ],
     )
     outcomes = [TrialOutcome(spec=s) for s in specs]
     active = np.ones(b, dtype=np.bool_)

@@ -17,11 +17,18 @@ from schemas.course import course_path, load_course
 def experiment(
     course: Annotated[str, typer.Option("--course", help="course name or file")] = "corridor",
     operators: Annotated[
-        str, typer.Option("--operators", help="how many synthetic operators (1-10), a list, or script:FILE")
+        str,
+        typer.Option(
+            "--operators", help="how many synthetic operators (1-10), a list, or script:FILE"
+        ),
     ] = "10",
-    conditions: Annotated[str, typer.Option("--conditions", help="conditions to run")] = "a1,a2,a3,a4",
+    conditions: Annotated[
+        str, typer.Option("--conditions", help="conditions to run")
+    ] = "a1,a2,a3,a4",
     seed: Annotated[int, typer.Option("--seed", help="seed of sensors and operators")] = 1,
-    out: Annotated[Path, typer.Option("--out", help="directory for the trial logs")] = Path("runs/study"),
+    out: Annotated[Path, typer.Option("--out", help="directory for the trial logs")] = Path(
+        "runs/study"
+    ),
     realtime: Annotated[
         bool, typer.Option("--realtime", help="run on the wall clock instead of lockstep")
     ] = False,
@@ -36,10 +43,9 @@ def experiment(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from services.analysis.figures import fig10 as draw_fig10
-    from services.analysis.table import render_text
+    from services.analysis.table import collect_logs, load_study, render_text
     from services.experiment.driver import Study, StudySettings, TrialEnd
     from services.experiment.plan import make_plan, parse_conditions, parse_operators
-    from mrc_cli.commands.report import collect_logs, load_study
 
     cfg = load_config(config)
     conds = parse_conditions(conditions)

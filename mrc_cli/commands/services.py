@@ -33,7 +33,9 @@ AwaitOpt = Annotated[
 ]
 
 
-def _node(name: str, group: str, connect: list[str] | None, user: str | None, pw: str | None) -> NodeSettings:
+def _node(
+    name: str, group: str, connect: list[str] | None, user: str | None, pw: str | None
+) -> NodeSettings:
     return NodeSettings(name=name, robot=group, bus=bus_settings(connect, user, pw))
 
 
@@ -107,8 +109,10 @@ def controller(
 
     setup_logging(verbose)
     if condition not in CONDITIONS:
-        raise ConfigError("--condition", condition, f"unknown condition (use {', '.join(CONDITIONS)})")
-    cond: Condition = condition  # type: ignore[assignment]
+        raise ConfigError(
+            "--condition", condition, f"unknown condition (use {', '.join(CONDITIONS)})"
+        )
+    cond: Condition = condition
     robots = _robots(robot)
     g = group or robots[0]
     svc = ControllerService(
@@ -180,5 +184,7 @@ def safety(
     setup_logging(verbose)
     robots = _robots(robot) if robot else ()
     g = group or (robots[0] if robots else "r1")
-    svc = SafetyMonitor(SafetySettings(robots=robots, stale_timeout=stale_timeout), load_config(config))
+    svc = SafetyMonitor(
+        SafetySettings(robots=robots, stale_timeout=stale_timeout), load_config(config)
+    )
     run_node(svc.name, _node(svc.name, g, connect, user, password), open_bus, svc.setup, svc.run)

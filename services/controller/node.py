@@ -127,7 +127,7 @@ class ControllerService:
 
                     c = load_course_text(msg.course_text, "run start", self.cfg.robot.body_radius)
                     self._poses[robot] = (c.start.x, c.start.y, c.start.phi)
-                except Exception:  # noqa: BLE001  (a run without a course starts odometry at 0)
+                except Exception:
                     self._poses.pop(robot, None)
                 self._dirty = True
             else:
@@ -139,7 +139,9 @@ class ControllerService:
                 self._robots[robot].estop = msg.phase != "end"
 
     # --- one control period --------------------------------------------------------------
-    def _inputs(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[bool]]:
+    def _inputs(
+        self, t: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[bool]]:
         robots = list(self._robots.values())
         b = len(robots)
         sticks = np.zeros((b, 2))
@@ -265,7 +267,9 @@ class ControllerService:
             if not late:
                 return
             if time.monotonic() > deadline:
-                raise LockstepError(f"controller: no encoders for t = {t:.3f} s from {', '.join(late)}")
+                raise LockstepError(
+                    f"controller: no encoders for t = {t:.3f} s from {', '.join(late)}"
+                )
             self._new_encoders.wait(0.001)
             self._new_encoders.clear()
 

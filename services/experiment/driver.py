@@ -24,7 +24,7 @@ from schemas.config import Config
 from schemas.errors import DecodeError, MrcError
 from schemas.messages import RunEvent
 from schemas.topics import key, parse_alive
-from services.bus import BusSettings, open_bus
+from services.bus import BusSettings, ZenohBus, open_bus
 from services.experiment.plan import Plan
 from services.ports import free_port
 from services.trial import TrialSpec, software_version
@@ -138,7 +138,9 @@ class Study:
         self._children.append(child)
         return child
 
-    def _wait(self, what: str, pred: Callable[[], bool], timeout: float, watch: list[Child]) -> None:
+    def _wait(
+        self, what: str, pred: Callable[[], bool], timeout: float, watch: list[Child]
+    ) -> None:
         deadline = time.monotonic() + timeout
         with self._watch.cond:
             while not pred():
@@ -190,8 +192,10 @@ class Study:
             self.on_status("waiting for the recorder and the safety monitor")
             self._wait(
                 "recorder and safety monitor",
-                lambda: any(s == "recorder" for _, s in self._watch.alive)
-                and any(s == "safety" for _, s in self._watch.alive),
+                lambda: (
+                    any(s == "recorder" for _, s in self._watch.alive)
+                    and any(s == "safety" for _, s in self._watch.alive)
+                ),
                 self.s.ready_timeout,
                 [router, rec, saf],
             )
@@ -205,7 +209,7 @@ class Study:
             bus.close()
             router.stop()
 
-    def _open_bus_when_up(self, router: Child) -> object:
+    def _open_bus_when_up(self, router: Child) -> ZenohBus:
         deadline = time.monotonic() + self.s.ready_timeout
         last: Exception | None = None
         while time.monotonic() < deadline:
@@ -218,28 +222,32 @@ class Study:
                 time.sleep(0.1)
         raise ExperimentError(f"router at {self.endpoint} not reachable: {last}")
 
-    def _round(self, bus: object, j: int, trials: list[TrialSpec], keep: list[Child]) -> None:
+    def _round(self, bus: ZenohBus, j: int, trials: list[TrialSpec], keep: list[Child]) -> None:
         group = f"round{j + 1}"
         robots = [t.robot for t in trials]
         common = ["--group", group, *[a for r in robots for a in ("--robot", r)]]
         mode = ["--lockstep"] if self.s.lockstep else ["--realtime"]
         self.on_status(f"round {j + 1}/{len(self.plan.rounds)}: starting services")
-        sim = self._start(f"simulator-{group}", "simulator", *common, *mode, "--await-runs", "--exit-when-done")
+        sim = self._start(
+            f"simulator-{group}", "simulator", *common, *mode, "--await-runs", "--exit-when-done"
+        )
         ctl = self._start(f"controller-{group}", "controller", *common, *mode, "--await-runs")
         stk = self._start(f"stick-{group}", "stick", "--source", "run", *common, *mode)
         round_children = [sim, ctl, stk]
         try:
             self._wait(
                 f"{group}'s services",
-                lambda: {("simulator"), ("controller"), ("stick")}
-                <= {s for g, s in self._watch.alive if g == group},
+                lambda: (
+                    {("simulator"), ("controller"), ("stick")}
+                    <= {s for g, s in self._watch.alive if g == group}
+                ),
                 self.s.ready_timeout,
                 [*keep, *round_children],
             )
             software = software_version()
             for t in trials:
                 ev = t.start_event(0, 0.0, self.cfg, software)
-                bus.put(key("run", t.robot), encode(ev))  # type: ignore[attr-defined]
+                bus.put(key("run", t.robot), encode(ev))
             self.on_status(f"round {j + 1}/{len(self.plan.rounds)}: running {len(trials)} trials")
             self._wait(
                 f"the trials of {group} to end",
@@ -260,7 +268,7 @@ class Study:
                     kind="end",
                     detail=f"{end.kind}; round {j + 1}, position {i + 1}",
                 )
-                bus.put(key("run", t.robot), encode(ev))  # type: ignore[attr-defined]
+                bus.put(key("run", t.robot), encode(ev))
         finally:
             for c in reversed(round_children):
                 c.stop()

@@ -45,7 +45,7 @@ def parse_conditions(text: str) -> list[Condition]:
             )
         if part in out:
             raise ConfigError("--conditions", part, "condition repeated")
-        out.append(part)  # type: ignore[arg-type]
+        out.append(part)
     if not out:
         raise ConfigError("--conditions", "<empty>", "no condition given")
     return out

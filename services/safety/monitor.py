@@ -8,6 +8,7 @@ asserts an e-stop (a `safety` estop start) and releases it when they are back.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from dataclasses import dataclass, field
@@ -18,7 +19,7 @@ from schemas.config import Config
 from schemas.messages import RunEvent, SafetyEvent, TruthState
 from schemas.topics import parse_alive
 from services.runner import Node, StopFlag, TopicPublisher
-from services.safety.rules import Occurrence, SafetyRules, StaleWatch
+from services.safety.rules import Occurrence, Phase, SafetyRules, StaleWatch
 
 STALE_TOPICS = ("stick", "encoders", "ir", "motor", "truth")
 ESTOP_ON_STALE = frozenset({"encoders", "ir", "motor"})
@@ -119,7 +120,7 @@ class SafetyMonitor:
                 lost.discard(service)
             else:
                 lost.add(service)
-            targets = [r for r in self._robots.values() if r.name == group or group == "*"]
+            targets = [r for r in self._robots.values() if group in (r.name, "*")]
             if not targets:
                 targets = list(self._robots.values()) if self.s.robots == () else []
             now = self._node.now() if self._node else 0.0
@@ -134,7 +135,7 @@ class SafetyMonitor:
         was = bool(r.estop_reasons)
         (r.estop_reasons.add if on else r.estop_reasons.discard)(reason)
         if bool(r.estop_reasons) != was:
-            phase = "start" if r.estop_reasons else "end"
+            phase: Phase = "start" if r.estop_reasons else "end"
             detail = ", ".join(sorted(r.estop_reasons)) or f"cleared ({reason})"
             self._emit(r, [Occurrence("estop", phase, now, detail)])
 
@@ -144,8 +145,7 @@ class SafetyMonitor:
                 if not r.in_trial:
                     continue
                 occ = r.stale.check(now_wall)
-                for o in occ:
-                    self._emit(r, [Occurrence(o.kind, o.phase, now, o.detail, o.value)])
+                self._emit(r, [dataclasses.replace(o, t=now) for o in occ])
                 for topic in ESTOP_ON_STALE:
                     self._set_estop(r, f"stale:{topic}", topic in r.stale.stale, now)
 

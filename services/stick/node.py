@@ -48,9 +48,9 @@ def open_source(spec: str) -> StickSource:
 
         return KeyboardSource()
     if kind == "gamepad":
-        from services.stick.gamepad import open_gamepad
+        from services.stick.gamepad import GamepadSource
 
-        return open_gamepad(arg or None)
+        return GamepadSource(arg or None)
     raise StickSourceError(
         f"--source {spec!r}: use operator[:N], script:FILE, keyboard, gamepad[:DEVICE] or run"
     )
