@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/mrc demo
+	$(BIN)/mrc experiment --out runs/study
 
 test: $(STAMP)
 	$(BIN)/ruff check schemas services mrc_cli tests
