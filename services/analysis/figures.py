@@ -1,0 +1,123 @@
+"""Fig. 10 (control time per operator and condition) and Fig. 7-9 panels of one trial (PNG)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch, Polygon
+
+from schemas.config import Config
+from schemas.errors import LogError
+from services.analysis.table import TITLES, Study
+from services.analysis.trial import Trial, column
+from services.safety.rules import Occurrence
+
+COLOURS = {"a1": "#7f7f7f", "a2": "#1f77b4", "a3": "#2ca02c", "a4": "#9467bd"}
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    # The Agg canvas directly: no pyplot, no global backend state.
+    FigureCanvasAgg(fig)
+    try:
+        fig.savefig(path, format="png", dpi=120)
+    except OSError as exc:
+        raise LogError(str(path), f"cannot write figure: {exc.strerror or exc}") from exc
+    return path
+
+
+def fig10(study: Study, path: Path) -> Path:
+    """Grouped bars of control time (s): operators × conditions; DNF as hatched bars."""
+    fig = Figure(figsize=(max(6.0, 0.9 * len(study.operators) + 2.0), 4.0))
+    ax = fig.add_subplot()
+    times = [c.control_time for c in study.cells.values() if c.control_time is not None]
+    dnf_height = 1.1 * max(times) if times else 1.0
+    k = max(len(study.conditions), 1)
+    width = 0.8 / k
+    x = np.arange(len(study.operators), dtype=np.float64)
+    for j, cond in enumerate(study.conditions):
+        offs = x - 0.4 + width * (j + 0.5)
+        for i, op in enumerate(study.operators):
+            cell = study.cells.get((op, cond))
+            if cell is None:
+                continue
+            if cell.control_time is not None:
+                ax.bar(offs[i], cell.control_time, width, color=COLOURS[cond])
+            else:
+                ax.bar(offs[i], dnf_height, width, fill=False, hatch="//",
+                       edgecolor=COLOURS[cond])  # fmt: skip
+                ax.text(offs[i], dnf_height, "DNF", ha="center", va="bottom", fontsize=7)
+    handles = [Patch(color=COLOURS[c], label=TITLES[c]) for c in study.conditions]
+    handles.append(Patch(fill=False, hatch="//", label="did not finish"))
+    ax.legend(handles=handles, fontsize=8, loc="upper right")
+    ax.set_xticks(x, [str(op) for op in study.operators])
+    ax.set_xlabel("Operator")
+    ax.set_ylabel("Control time [s]")
+    ax.set_ylim(0.0, dnf_height * 1.25)
+    ax.set_title("Fig. 10. Required time to pass through the course")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _at(t: npt.NDArray[np.float64], values: npt.NDArray[np.float64], when: float) -> float:
+    return float(np.interp(when, t, values))
+
+
+def trial_figure(trial: Trial, occurrences: Sequence[Occurrence], cfg: Config, path: Path) -> Path:
+    """Fig. 7-9 panels: (a) u_l, u_r; (b) acceleration with ±v̇max; (c) φ; (d) the path."""
+    if not trial.truth:
+        raise LogError(str(trial.path), f"no truth messages on mrc/{trial.info.robot}/truth")
+    fig = Figure(figsize=(11.0, 8.0))
+    ax_u, ax_a, ax_phi, ax_xy = (fig.add_subplot(2, 2, i) for i in range(1, 5))
+    i = trial.info
+    fig.suptitle(f"{i.run_id}: operator {i.operator}, {TITLES[i.condition]}")
+    start = trial.start_t
+
+    rt = column(trial.reference, "t") - start
+    ax_u.plot(rt, column(trial.reference, "u_l"), label="$u_l$")
+    ax_u.plot(rt, column(trial.reference, "u_r"), label="$u_r$")
+    ax_u.set(xlabel="Time [s]", ylabel="Input [N]", title="(a) operator input")
+    ax_u.legend(fontsize=8)
+
+    tt = column(trial.truth, "t") - start
+    x, y = column(trial.truth, "x"), column(trial.truth, "y")
+    vmax = cfg.accel_limit
+    ax_a.plot(tt, column(trial.truth, "accel"), lw=0.8)
+    for sign in (1.0, -1.0):
+        ax_a.axhline(sign * vmax, color="k", ls="--", lw=0.8)
+    ax_a.set(xlabel="Time [s]", ylabel="Acceleration [m/s²]",
+             title=f"(b) acceleration, ±v̇max = {vmax:.2f} m/s²")  # fmt: skip
+    ax_phi.plot(tt, np.degrees(column(trial.truth, "phi")))
+    ax_phi.set(xlabel="Time [s]", ylabel="φ [deg]", title="(c) orientation")
+
+    marked = [o for o in occurrences if o.phase != "end" and o.kind != "slip"]
+    for o in marked:
+        colour = "red" if o.kind == "collision" else "orange"
+        ax_a.axvline(o.t - start, color=colour, lw=0.8, ls=":")
+
+    for wall in trial.course.walls:
+        w = np.asarray(wall)
+        ax_xy.plot(w[:, 0], w[:, 1], color="k", lw=1.5)
+    for poly in trial.course.obstacles:
+        ax_xy.add_patch(Polygon(np.asarray(poly), closed=True, color="0.6"))
+    g = np.asarray(trial.course.goal)
+    ax_xy.plot(g[:, 0], g[:, 1], color="green", lw=2.0, label="goal")
+    ax_xy.plot(x, y, color="C0", lw=1.0, label="path")
+    styles = {"collision": ("x", "red"), "tumble_onset": ("^", "orange"), "toppled": ("*", "m")}
+    shown: set[str] = set()
+    tabs = column(trial.truth, "t")
+    for o in marked:
+        marker, colour = styles[o.kind]
+        label = None if o.kind in shown else o.kind.replace("_", " ")
+        shown.add(o.kind)
+        ax_xy.plot(_at(tabs, x, o.t), _at(tabs, y, o.t), marker=marker, color=colour, ms=9,
+                   ls="none", label=label)  # fmt: skip
+    ax_xy.set_aspect("equal", adjustable="datalim")
+    ax_xy.set(xlabel="x [m]", ylabel="y [m]", title="(d) path")
+    ax_xy.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)

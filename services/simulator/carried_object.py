@@ -1,0 +1,142 @@
+"""The object on the top plate: tipping about the plate's rear or front edge, Coulomb sliding.
+
+Tipping (sign convention: tilt θ > 0 = tipping backwards, about the rear edge, as a forward
+acceleration does). In the plate's frame the block of mass m feels gravity −m g ẑ and the
+inertial force −m a x̂. About the rear edge its centre of mass sits at r (cos(δ+θ), sin(δ+θ))
+(δ at rest, measured from the plate, θ turning it backwards), so the moment that increases θ is
+m r (a sin(δ+θ) − g cos(δ+θ)); a uniform block's inertia about an edge is (4/3) m r². Hence
+θ̈ = 3/(4r) (a sin(δ+θ) − g cos(δ+θ)): it starts to tip when a > g cot δ (Eq. 18) and gravity
+restores it. Tipping forwards about the front edge (a < −g cot δ) is the mirror image. In
+general, with side s = sign(θ), θ̈ = s · 3/(4r) (s·a sin(δ+|θ|) − g cos(δ+|θ|)): an
+acceleration towards the tilt side (|a| in the plain formula) tips it further, the opposite
+one helps gravity bring it back. It lands flat (θ = θ̇ = 0, no bounce) when θ returns to 0
+and has toppled (absorbing, θ held at ±(90° − δ)) once |θ| >= 90° − δ, where its centre of
+mass passes over the edge.
+
+Sliding: the object sticks while |a| <= μs g; beyond, it slides relative to the plate with
+s̈ = −a − μk g·sign(ṡ) (at onset sign(ṡ) = −sign(a): s̈ = −(a − sign(a) μk g)) until ṡ returns
+to 0 with |a| <= μs g. Tipping and sliding are treated independently (the paper's Eq. 16-18);
+with the defaults (μs g = 5.9 > g cot δ = 2.63 m/s²) tipping binds first.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from schemas.config import Config, G
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class ObjectParams:
+    """δ (rad), r = edge to centre of mass (m), friction coefficients, g (m/s²)."""
+
+    delta: float
+    r: float
+    mu_static: float
+    mu_kinetic: float
+    g: float = G
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> ObjectParams:
+        o = cfg.object
+        return cls(
+            delta=o.delta, r=o.edge_to_com, mu_static=o.mu_static, mu_kinetic=o.mu_kinetic, g=G
+        )
+
+    @property
+    def tip_accel(self) -> float:
+        """g cot δ (m/s²): beyond this |a| the object starts to tip."""
+        return self.g / math.tan(self.delta)
+
+    @property
+    def slip_accel(self) -> float:
+        """μs g (m/s²): beyond this |a| the object starts to slide."""
+        return self.mu_static * self.g
+
+    @property
+    def topple_tilt(self) -> float:
+        """90° − δ (rad): the tilt at which the centre of mass is over the edge."""
+        return math.pi / 2.0 - self.delta
+
+
+@dataclass(frozen=True)
+class ObjectState:
+    """Per robot: tilt θ (rad, + = backwards) and rate (rad/s), slide (m, relative to the
+    plate, + = forwards) and rate (m/s); toppled (absorbing), sliding now, slipped (ever)."""
+
+    tilt: FloatArray
+    tilt_rate: FloatArray
+    slide: FloatArray
+    slide_rate: FloatArray
+    toppled: BoolArray
+    sliding: BoolArray
+    slipped: BoolArray
+
+    @classmethod
+    def rest(cls, batch: int) -> ObjectState:
+        """B objects standing flat and still."""
+        z = np.zeros(batch)
+        f = np.zeros(batch, dtype=np.bool_)
+        return cls(z, z.copy(), z.copy(), z.copy(), f, f.copy(), f.copy())
+
+
+def tilt_accel(
+    p: ObjectParams, tilt: FloatArray, accel: FloatArray, side: FloatArray
+) -> FloatArray:
+    """θ̈ (rad/s²) of an object tipping on `side` (+1 rear edge, −1 front edge)."""
+    ang = p.delta + np.abs(tilt)
+    out: FloatArray = side * (3.0 / (4.0 * p.r)) * (side * accel * np.sin(ang) - p.g * np.cos(ang))
+    return out
+
+
+def object_step(
+    p: ObjectParams, state: ObjectState, accel: npt.ArrayLike, dt: float
+) -> ObjectState:
+    """Advance B objects by dt (s) under the plate's forward acceleration `accel` (B,) m/s².
+
+    Semi-implicit Euler. A non-finite accel is taken as zero.
+    """
+    a = np.asarray(accel, dtype=np.float64).reshape(state.tilt.shape)
+    a = np.where(np.isfinite(a), a, 0.0)
+    toppled = state.toppled
+
+    # Tipping.
+    th, om = state.tilt, state.tilt_rate
+    flat = (th == 0.0) & (om == 0.0)
+    starts = flat & (np.abs(a) > p.tip_accel)
+    tipping = ~toppled & (~flat | starts)
+    side = np.where(th != 0.0, np.sign(th), np.where(om != 0.0, np.sign(om), np.sign(a)))
+    om1 = om + dt * tilt_accel(p, th, a, side)
+    th1 = th + dt * om1
+    landed = tipping & (side * th1 <= 0.0)
+    falls = tipping & ~landed & (np.abs(th1) >= p.topple_tilt)
+    th1 = np.where(landed, 0.0, np.where(falls, side * p.topple_tilt, th1))
+    om1 = np.where(landed | falls, 0.0, om1)
+    tilt = np.where(tipping, th1, th)
+    tilt_rate = np.where(tipping, om1, om)
+
+    # Sliding.
+    over = np.abs(a) > p.slip_accel
+    sliding = state.sliding | over
+    sd = state.slide_rate
+    direction = np.where(sd != 0.0, np.sign(sd), -np.sign(a))
+    sd1 = sd + dt * (-a - p.mu_kinetic * p.g * direction)
+    sticks = sliding & ~over & (sd1 * direction <= 0.0)
+    sd1 = np.where(sliding & ~sticks, sd1, 0.0)
+    sliding = sliding & ~sticks
+    return ObjectState(
+        tilt=tilt,
+        tilt_rate=tilt_rate,
+        slide=state.slide + dt * sd1,
+        slide_rate=sd1,
+        toppled=toppled | falls,
+        sliding=sliding,
+        slipped=state.slipped | sliding | over,
+    )
