@@ -1,0 +1,90 @@
+# mrc: router + services. Two ways to run the same file:
+#   docker compose -f deploy/compose.yaml up --build     (containers; copy .env.example to .env)
+#   mrc up -f deploy/compose.yaml                         (local processes, no Docker)
+# Settings users change are `${VAR:-default}`; see .env.example. Compose ignores `x-` keys;
+# `x-mrc` holds what `mrc up` needs beyond compose (readiness, stop order, waits).
+name: mrc
+
+x-mrc:
+  router: router              # mrc up replaces this service with an embedded `mrc router`
+  robot: ${MRC_ROBOT:-r1}
+  ready_timeout: 60           # s for a service's liveliness token to appear (two busy cores)
+  stop_timeout: 10            # s from SIGINT to SIGTERM (a service's stop_grace_period wins)
+  kill_timeout: 5             # s from SIGTERM to SIGKILL
+  backoff: {initial: 0.5, max: 10, reset: 10}
+  # Operator first, so the robot is not driven while the rest stop; recorder last of all.
+  stop_order: [stick, controller, simulator, safety, recorder]
+  secure:
+    router_config: ${MRC_SECURE_ROUTER_CONFIG:-./router-secure.json5}
+  services:
+    recorder: {alive: recorder}
+    safety: {alive: safety}
+    simulator: {alive: simulator}
+    controller: {alive: controller}
+    stick: {alive: stick}
+
+x-mrc-image: &image
+  image: mrc:${MRC_TAG:-latest}
+  build:
+    context: ..
+    dockerfile: deploy/Dockerfile
+
+x-mrc-environment: &environment
+  MRC_CONNECT: tcp/router:7447
+  MRC_ROBOT: ${MRC_ROBOT:-r1}
+  MRC_CONFIG: /etc/mrc/mrc.toml
+  MRC_USER:                   # no value: passed through from the shell when set
+  MRC_PASSWORD:
+
+x-mrc-config: &config ${MRC_CONFIG_FILE:-./mrc.toml}:/etc/mrc/mrc.toml:ro
+
+services:
+  router:
+    <<: *image
+    command: [router, --listen, "tcp/0.0.0.0:7447"]
+    ports: ["${MRC_ROUTER_PORT:-7447}:7447"]
+    restart: unless-stopped
+
+  recorder:
+    <<: *image
+    command: [record, --out, /data/runs]
+    environment: *environment
+    volumes:
+      - *config
+      - ${MRC_RUNS_DIR:-../runs}:/data/runs
+    depends_on: [router]
+    restart: on-failure
+
+  safety:
+    <<: *image
+    command: [safety]
+    environment: *environment
+    volumes: [*config]
+    depends_on: [router]
+    restart: on-failure
+
+  simulator:
+    <<: *image
+    command: [simulator, --course, "${MRC_COURSE:-corridor}", --seed, "${MRC_SEED:-0}"]
+    environment: *environment
+    volumes: [*config]
+    depends_on: [router, recorder, safety]
+    restart: on-failure
+
+  controller:
+    <<: *image
+    command: [controller, --condition, "${MRC_CONDITION:-a3}"]
+    environment: *environment
+    volumes: [*config]
+    depends_on: [simulator]
+    restart: on-failure
+
+  stick:
+    <<: *image
+    command: [stick, --source, "${MRC_STICK_SOURCE:-operator:${MRC_OPERATOR:-1}}"]
+    environment: *environment
+    volumes: [*config]
+    depends_on: [controller]
+    restart: on-failure
+    stdin_open: true          # the keyboard source reads the terminal
+    tty: true

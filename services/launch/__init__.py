@@ -1,0 +1,51 @@
+"""`mrc up`: the services of deploy/compose.yaml as supervised local processes."""
+
+from services.launch.compose import (
+    Backoff,
+    ComposeSpec,
+    LaunchPlan,
+    Mount,
+    ProcessSpec,
+    Readiness,
+    RestartPolicy,
+    ServiceSpec,
+    compose_variables,
+    interpolate,
+    load_compose,
+    parse_compose,
+    parse_restart,
+    plan_launch,
+    start_order,
+)
+from services.launch.readiness import AliveWatcher
+from services.launch.supervisor import (
+    LaunchError,
+    Output,
+    PrefixedOutput,
+    Supervisor,
+    mrc_command,
+)
+
+__all__ = [
+    "AliveWatcher",
+    "Backoff",
+    "ComposeSpec",
+    "LaunchError",
+    "LaunchPlan",
+    "Mount",
+    "Output",
+    "PrefixedOutput",
+    "ProcessSpec",
+    "Readiness",
+    "RestartPolicy",
+    "ServiceSpec",
+    "Supervisor",
+    "compose_variables",
+    "interpolate",
+    "load_compose",
+    "mrc_command",
+    "parse_compose",
+    "parse_restart",
+    "plan_launch",
+    "start_order",
+]
