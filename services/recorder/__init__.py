@@ -1,0 +1,17 @@
+"""The recorder: every `mrc/**` message into MCAP logs, one file per trial; log tools."""
+
+from services.recorder.gaps import SeqEvent, SeqTracker, count_gaps
+from services.recorder.router import Routing, RoutingOptions, parse_head
+from services.recorder.writer import LIBRARY, FileStats, LogWriter
+
+__all__ = [
+    "LIBRARY",
+    "FileStats",
+    "LogWriter",
+    "Routing",
+    "RoutingOptions",
+    "SeqEvent",
+    "SeqTracker",
+    "count_gaps",
+    "parse_head",
+]
