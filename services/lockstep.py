@@ -1,10 +1,16 @@
 """Lockstep time: the simulator drives ticks; nobody starts tick k+1 before all finished tick k.
 
 Protocol, per lockstep group G (a robot id, or the name of a batch of robots):
-- the master (simulator) publishes its tick's sensor messages, then `mrc/G/clock` tick k;
-- each participant (controller every tick, stick reader every `period` ticks) reads what it
-  needs, publishes its outputs, then `mrc/G/done/<service>` with tick k;
-- the master waits for the done of every participant due at k before it steps to k+1.
+- the master (simulator) publishes its tick's sensor messages, then, on ticks where a clock
+  participant is due, `mrc/G/clock` tick k;
+- each clock participant (the stick reader every `period` ticks) reads what it needs,
+  publishes its outputs, then `mrc/G/done/<service>` with tick k;
+- data participants need no clock: the controller's tick is the arrival of every robot's
+  encoders stamped t_k, and its motor commands stamped t_k are its done;
+- the master waits for every done and every input due at k before it steps to k+1.
+Both sides do a tick's work in the bus callback that completes it (the last done, the clock
+message), not in a thread woken for it: a tick then costs one round trip through the router
+and no thread hand-offs.
 Messages from one session reach a subscriber in the order they were put (one link, one
 priority), so a done arrives after the outputs that preceded it; consumers still check the
 tick stamps of what they use, so a broken ordering is an error, not a silent difference.
@@ -12,10 +18,9 @@ tick stamps of what they use, so a broken ordering is an error, not a silent dif
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 from schemas.errors import MrcError
 from schemas.messages import ClockTick, TickDone
@@ -28,7 +33,11 @@ class LockstepError(MrcError):
 
 
 class LockstepMaster:
-    """The clock side: publish tick k, then wait for every participant due at k."""
+    """The clock side: publish tick k, then wait for every participant due at k.
+
+    `run(advance)` drives the ticks: `advance(k)` publishes tick k's sensor messages and says
+    whether to go on; it runs in the bus thread that delivered the last done of tick k−1.
+    """
 
     def __init__(
         self,
@@ -37,27 +46,33 @@ class LockstepMaster:
         participants: Mapping[str, int],
         dt: float,
         timeout: float = 10.0,
+        inputs_ready: Callable[[int], bool] | None = None,
+        data_participants: tuple[str, ...] = (),
     ) -> None:
         self.group = group
+        # Data participants: a tick is also complete only when `inputs_ready(k)` (the
+        # simulator: every motor command of tick k is in); they answer by `poke()`.
+        self.inputs_ready = inputs_ready
+        self.data_participants = data_participants
         self.participants = dict(participants)  # service -> period in ticks
         self.dt = dt
         self.timeout = timeout
         self._node = node
-        self._cond = threading.Condition()
+        self._lock = threading.Lock()
         self._done: dict[str, int] = {}
+        self._k = -1  # the tick in progress
+        self._advance: Callable[[int], bool] | None = None
+        self._progress = threading.Event()
+        self._finished = threading.Event()
+        self._error: BaseException | None = None
         self._clock: TopicPublisher[ClockTick] = node.publisher("clock", robot=group)
         node.subscribe(
             "done",
             TickDone,
+            delivery="latest",
             key_expr=f"mrc/{group}/done/*",
             on_message=self._on_done,
         )
-
-    def _on_done(self, msg: TickDone) -> None:
-        with self._cond:
-            if msg.tick >= self._done.get(msg.service, -1):
-                self._done[msg.service] = msg.tick
-            self._cond.notify_all()
 
     def wait_alive(self, stop: StopFlag, timeout: float = 30.0) -> None:
         """Block until every participant's liveliness token is up (they are subscribed)."""
@@ -74,7 +89,7 @@ class LockstepMaster:
             deadline = time.monotonic() + timeout
             while not stop:
                 with lock:
-                    missing = sorted(set(self.participants) - alive)
+                    missing = sorted({*self.participants, *self.data_participants} - alive)
                 if not missing:
                     return
                 if time.monotonic() > deadline:
@@ -86,53 +101,120 @@ class LockstepMaster:
         finally:
             handle.close()
 
-    def tick(self, k: int) -> None:
-        """Announce tick k (the master has already published tick k's sensor messages)."""
-        self._clock.put(ClockTick(seq=self._clock.next_seq(), t=k * self.dt, tick=k, dt=self.dt))
-
     def due(self, k: int) -> list[str]:
         return [s for s, period in self.participants.items() if k % period == 0]
 
-    def wait_done(self, k: int, stop: StopFlag) -> None:
-        """Block until each participant due at tick k has reported done for it."""
-        due = self.due(k)
-        deadline = time.monotonic() + self.timeout
-        with self._cond:
+    def _complete(self, k: int) -> bool:
+        if self.inputs_ready is not None and not self.inputs_ready(k):
+            return False
+        return all(self._done.get(s, -1) >= k for s in self.due(k))
+
+    def _tick(self, k: int) -> None:
+        self._clock.put(ClockTick(seq=self._clock.next_seq(), t=k * self.dt, tick=k, dt=self.dt))
+
+    def _step(self, k: int) -> None:
+        """Tick k: the caller's sensor messages, then the clock; or finish."""
+        assert self._advance is not None
+        try:
             while True:
-                late = [s for s in due if self._done.get(s, -1) < k]
-                if not late or stop:
-                    return
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    raise LockstepError(
-                        f"lockstep group {self.group}: no done for tick {k} from "
-                        f"{', '.join(late)} within {self.timeout} s"
-                    )
-                self._cond.wait(min(remaining, 0.1))
+                if not self._advance(k):
+                    self._finished.set()
+                    break
+                due = self.due(k)
+                if due:
+                    self._tick(k)  # the clock only where a clock participant is due
+                if due or self.inputs_ready is not None:
+                    break
+                with self._lock:  # nobody is due at k: go on at once
+                    k = self._k = k + 1
+        except BaseException as exc:
+            self._error = exc
+            self._finished.set()
+        self._progress.set()
+
+    def _on_done(self, msg: TickDone) -> None:
+        with self._lock:
+            if msg.tick > self._done.get(msg.service, -1):
+                self._done[msg.service] = msg.tick
+        self.poke()
+
+    def poke(self) -> None:
+        """Re-check whether the tick in progress is complete (a data input arrived)."""
+        with self._lock:
+            k = self._k
+            if k < 0 or self._finished.is_set() or not self._complete(k):
+                return
+            self._k = k + 1
+        self._step(k + 1)
+
+    def run(self, advance: Callable[[int], bool], stop: StopFlag) -> None:
+        """Tick from 0 until `advance` says stop, `stop` is set, or a participant is late."""
+        self._advance = advance
+        with self._lock:
+            self._k = 0
+        self._step(0)
+        while not self._finished.is_set():
+            if stop:
+                self._finished.set()
+                break
+            if not self._progress.wait(self.timeout):
+                with self._lock:
+                    k = self._k
+                    late = [s for s in self.due(k) if self._done.get(s, -1) < k]
+                raise LockstepError(
+                    f"lockstep group {self.group}: no done for tick {k} from "
+                    f"{', '.join(late)} within {self.timeout} s"
+                )
+            self._progress.clear()
+        if self._error is not None:
+            raise self._error
 
 
 class LockstepFollower:
-    """The participant side: take clock ticks in order, report each one done."""
+    """The participant side: `on_tick` runs for each due clock tick in the bus thread, then
+    the done is sent. An exception stops the participant (no done: the master reports it)."""
 
-    def __init__(self, node: Node, group: str, service: str) -> None:
+    def __init__(
+        self,
+        node: Node,
+        group: str,
+        service: str,
+        on_tick: Callable[[ClockTick], None],
+        period: int = 1,
+    ) -> None:
         self.group = group
         self.service = service
-        self._ticks: queue.SimpleQueue[ClockTick] = queue.SimpleQueue()
+        self.period = period
+        self.ticks = 0
+        self._on_tick = on_tick
+        self._error: BaseException | None = None
+        self._failed = threading.Event()
         self._done: TopicPublisher[TickDone] = node.publisher("done", robot=group, service=service)
         node.subscribe(
-            "clock", ClockTick, key_expr=f"mrc/{group}/clock", on_message=self._ticks.put
+            "clock",
+            ClockTick,
+            delivery="latest",
+            key_expr=f"mrc/{group}/clock",
+            on_message=self._handle,
         )
 
-    def next_tick(self, stop: StopFlag, timeout: float = 0.1) -> ClockTick | None:
-        """The next tick, or None if none came within `timeout` (or on stop)."""
-        if stop:
-            return None
+    def _handle(self, tick: ClockTick) -> None:
+        if self._error is not None or tick.tick % self.period != 0:
+            return
         try:
-            return self._ticks.get(timeout=timeout)
-        except queue.Empty:
-            return None
-
-    def done(self, tick: ClockTick) -> None:
+            self._on_tick(tick)
+        except BaseException as exc:
+            self._error = exc
+            self._failed.set()
+            return
+        self.ticks += 1
         self._done.put(
             TickDone(seq=self._done.next_seq(), t=tick.t, tick=tick.tick, service=self.service)
         )
+
+    def wait(self, stop: StopFlag) -> None:
+        """Block until `stop`; raise what a tick raised."""
+        while not stop and not self._failed.wait(0.1):
+            pass
+        if self._error is not None:
+            raise self._error

@@ -344,7 +344,9 @@ def run_node(
         node.log.info("%s up (group %s)", name, settings.robot)
         body(node, stop)
     finally:
-        node.log.info("%s stopping; %s", name, node.counters.summary())
+        node.log.info(
+            "%s stopping; %s; cpu %.2f s", name, node.counters.summary(), time.process_time()
+        )
         node.close()
         bus.close()
     return node.counters

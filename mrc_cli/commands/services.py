@@ -172,6 +172,13 @@ def safety(
     stale_timeout: Annotated[
         float | None, typer.Option("--stale-timeout", help="s of silence that makes a topic stale")
     ] = None,
+    stale: Annotated[
+        bool,
+        typer.Option(
+            "--stale/--no-stale",
+            help="watch topics for silence on the wall clock (off in lockstep studies)",
+        ),
+    ] = True,
     config: ConfigOpt = None,
     connect: ConnectOpt = None,
     user: UserOpt = None,
@@ -185,6 +192,6 @@ def safety(
     robots = _robots(robot) if robot else ()
     g = group or (robots[0] if robots else "r1")
     svc = SafetyMonitor(
-        SafetySettings(robots=robots, stale_timeout=stale_timeout), load_config(config)
+        SafetySettings(robots=robots, stale_timeout=stale_timeout, stale=stale), load_config(config)
     )
     run_node(svc.name, _node(svc.name, g, connect, user, password), open_bus, svc.setup, svc.run)

@@ -1,5 +1,8 @@
 """The controller service: `stick`, `encoders`, `ir` in; `motor`, `reference`, `odom` out.
 
+In lockstep it needs no clock: a tick is the arrival of every robot's encoders stamped t_k,
+and its motor commands for t_k are what the simulator waits for.
+
 Every control period it runs the reference model and the wheel servo for each robot it
 serves. Stick input older than the stick timeout counts as released; an e-stop (a `safety`
 estop event) lets go of the sticks and brakes within v̇max.
@@ -28,7 +31,6 @@ from schemas.messages import (
     StickInput,
 )
 from services.controller.stack import ControllerBatch, ControlStep
-from services.lockstep import LockstepError, LockstepFollower
 from services.runner import Node, StopFlag, TopicPublisher, sleep_until
 
 
@@ -73,7 +75,11 @@ class ControllerService:
         self._dirty = True
         self._new_encoders = threading.Event()
         self.batch: ControllerBatch | None = None
-        self.follower: LockstepFollower | None = None
+        self._lockstep = False
+        self._last_t = -1.0
+        self.ticks = 0
+        self._error: BaseException | None = None
+        self._failed = threading.Event()
         self._n_ir = 4 * cfg.reference.m
 
     def setup(self, node: Node) -> None:
@@ -93,7 +99,7 @@ class ControllerService:
         node.subscribe_robots("run", RunEvent, self._on_run, wanted)
         node.subscribe_robots("safety", SafetyEvent, self._on_safety, wanted)
         if self.s.lockstep:
-            self.follower = LockstepFollower(node, self.s.group, self.name)
+            self._lockstep = True
 
     # --- inputs (bus thread) -----------------------------------------------------------
     def _on_stick(self, robot: str, msg: StickInput) -> None:
@@ -107,7 +113,26 @@ class ControllerService:
     def _on_encoders(self, robot: str, msg: EncoderReading) -> None:
         with self._lock:
             self._robots[robot].encoders = msg
+            # Lockstep: the tick is the arrival of every active robot's encoders for t.
+            due = (
+                self._lockstep
+                and msg.t > self._last_t
+                and all(
+                    r.encoders is not None and r.encoders.t >= msg.t - 1e-9
+                    for r in self._robots.values()
+                    if r.active
+                )
+            )
+            if due:
+                self._last_t = msg.t
         self._new_encoders.set()
+        if due:
+            try:
+                self.control(msg.t, round(msg.t / self.dt))
+                self.ticks += 1
+            except BaseException as exc:
+                self._error = exc
+                self._failed.set()
 
     def _on_ir(self, robot: str, msg: IrScan) -> None:
         if len(msg.ranges) != self._n_ir:
@@ -236,7 +261,7 @@ class ControllerService:
 
     # --- loops -------------------------------------------------------------------------
     def run(self, node: Node, stop: StopFlag) -> None:
-        if self.follower is not None:
+        if self._lockstep:
             self._run_lockstep(node, stop)
         else:
             self._run_realtime(node, stop)
@@ -255,31 +280,10 @@ class ControllerService:
             node.counters.ticks += 1
             k += 1
 
-    def _wait_encoders(self, t: float, stop: StopFlag) -> None:
-        deadline = time.monotonic() + self.s.input_wait
-        while not stop:
-            with self._lock:
-                late = [
-                    r.name
-                    for r in self._robots.values()
-                    if r.active and (r.encoders is None or r.encoders.t < t - 1e-9)
-                ]
-            if not late:
-                return
-            if time.monotonic() > deadline:
-                raise LockstepError(
-                    f"controller: no encoders for t = {t:.3f} s from {', '.join(late)}"
-                )
-            self._new_encoders.wait(0.001)
-            self._new_encoders.clear()
-
     def _run_lockstep(self, node: Node, stop: StopFlag) -> None:
-        assert self.follower is not None
-        while not stop:
-            tick = self.follower.next_tick(stop)
-            if tick is None:
-                continue
-            self._wait_encoders(tick.t, stop)
-            self.control(tick.t, tick.tick)
-            node.counters.ticks += 1
-            self.follower.done(tick)
+        # The work happens in the encoders callback; here we only wait for stop or failure.
+        while not stop and not self._failed.wait(0.1):
+            pass
+        node.counters.ticks += self.ticks
+        if self._error is not None:
+            raise self._error

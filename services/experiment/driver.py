@@ -188,7 +188,7 @@ class Study:
             bus.watch_alive("mrc/*/alive/*", self._on_alive)
             bus.subscribe("mrc/*/run", self._on_run)
             rec = self._start("recorder", "record", "--out", str(self.s.out_dir))
-            saf = self._start("safety", "safety")
+            saf = self._start("safety", "safety", *([] if not self.s.lockstep else ["--no-stale"]))
             self.on_status("waiting for the recorder and the safety monitor")
             self._wait(
                 "recorder and safety monitor",

@@ -32,6 +32,9 @@ class SafetySettings(BaseModel):
     robots: tuple[str, ...] = ()  # empty: every robot seen on the bus
     stale_timeout: float | None = None  # s; default cfg.timing.stale_timeout
     check_period: float = 0.02  # s between stale checks
+    # Stale topics are judged on the wall clock: right in real time, wrong in lockstep
+    # (simulated time may pause or race), where the experiment driver turns them off.
+    stale: bool = True
 
 
 @dataclass
@@ -60,7 +63,7 @@ class SafetyMonitor:
         wanted = (lambda r: r in self.s.robots) if self.s.robots else None
         node.subscribe_robots("truth", TruthState, self._on_truth, wanted)
         node.subscribe_robots("run", RunEvent, self._on_run, wanted)
-        for name in STALE_TOPICS:
+        for name in STALE_TOPICS if self.s.stale else ():
             if name == "truth":
                 continue
             node.bus.subscribe(f"mrc/*/{name}", self._on_any)
@@ -142,7 +145,7 @@ class SafetyMonitor:
     def check(self, now_wall: float, now: float) -> None:
         with self._lock:
             for r in self._robots.values():
-                if not r.in_trial:
+                if not r.in_trial or not self.s.stale:
                     continue
                 occ = r.stale.check(now_wall)
                 self._emit(r, [dataclasses.replace(o, t=now) for o in occ])

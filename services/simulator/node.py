@@ -39,7 +39,10 @@ class SimulatorSettings(BaseModel):
     course: str = "corridor"  # name or path; a run start event brings its own
     seed: int = 0
     await_runs: bool = False  # wait for a run start of every robot before moving
-    participants: dict[str, int] = {"controller": 1, "stick": 10}  # lockstep: service -> ticks
+    # Lockstep: clock participants (service -> period in ticks) and data participants (the
+    # controller: its motor commands of tick k complete the tick).
+    participants: dict[str, int] = {"stick": 10}
+    data_participants: tuple[str, ...] = ("controller",)
     exit_when_done: bool = False  # stop once every robot's trial has ended
     tick_timeout: float = 10.0
 
@@ -107,13 +110,29 @@ class SimulatorService:
         node.subscribe_robots("safety", SafetyEvent, self._on_safety, wanted)
         if self.s.lockstep:
             self.master = LockstepMaster(
-                node, self.s.group, self.s.participants, self.dt, self.s.tick_timeout
+                node,
+                self.s.group,
+                self.s.participants,
+                self.dt,
+                self.s.tick_timeout,
+                inputs_ready=self._motors_in if self.s.data_participants else None,
+                data_participants=self.s.data_participants,
             )
 
     def _on_motor(self, robot: str, msg: MotorCommand) -> None:
         with self._lock:
             r = self._robots[robot]
             r.motor, r.motor_at = msg, time.monotonic()
+        if self.master is not None:
+            self.master.poke()
+
+    def _motors_in(self, k: int) -> bool:
+        """Lockstep: every active robot's motor command for tick k has come."""
+        t = k * self.dt - 1e-9
+        with self._lock:
+            return all(
+                r.motor is not None and r.motor.t >= t for r in self._robots.values() if r.active
+            )
 
     def _on_run(self, robot: str, msg: RunEvent) -> None:
         if msg.kind != "start":
@@ -270,8 +289,8 @@ class SimulatorService:
         self.master.wait_alive(stop)
         if not self._wait_runs(node, stop):
             return
-        k = 0
-        while not stop:
+
+        def advance(k: int) -> bool:
             t = k * self.dt
             if k > 0:
                 torque, brake = self._commands(t, 0.0)
@@ -281,10 +300,10 @@ class SimulatorService:
             node.counters.ticks += 1
             if self.s.exit_when_done and self.all_ended():
                 node.log.info("every trial ended at t = %.3f s (tick %d)", t, k)
-                return
-            self.master.tick(k)
-            self.master.wait_done(k, stop)
-            k += 1
+                return False
+            return True
+
+        self.master.run(advance, stop)
 
     def _run_realtime(self, node: Node, stop: StopFlag) -> None:
         if not self._wait_runs(node, stop):

@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict
 
 from schemas.config import Config
 from schemas.course import Course, load_course
-from schemas.messages import RunEvent, StickInput, TruthState
+from schemas.messages import ClockTick, RunEvent, StickInput, TruthState
 from services.lockstep import LockstepError, LockstepFollower
 from services.runner import Node, StopFlag, TopicPublisher, sleep_until
 from services.stick.source import RELEASED, StickSample, StickSource, StickSourceError
@@ -139,7 +139,9 @@ class StickService:
         node.subscribe_robots("truth", TruthState, self._on_truth, wanted)
         node.subscribe_robots("run", RunEvent, self._on_run, wanted)
         if self.s.lockstep:
-            self.follower = LockstepFollower(node, self.s.group, self.name)
+            self.follower = LockstepFollower(
+                node, self.s.group, self.name, self._on_tick, period=self.period_ticks
+            )
 
     def _on_truth(self, robot: str, msg: TruthState) -> None:
         with self._lock:
@@ -252,10 +254,10 @@ class StickService:
             self.publish(node.now())
             node.counters.ticks += 1
 
-    def _wait_truth(self, t: float, stop: StopFlag) -> None:
+    def _wait_truth(self, t: float) -> None:
         """Lockstep: the operators must see the tick's truth (it precedes the clock)."""
         deadline = time.monotonic() + self.s.truth_wait
-        while not stop:
+        while True:
             with self._lock:
                 late = [
                     r.name
@@ -270,15 +272,12 @@ class StickService:
                 raise LockstepError(f"stick: no truth for t = {t:.3f} s from {', '.join(late)}")
             time.sleep(0.0002)
 
+    def _on_tick(self, tick: ClockTick) -> None:
+        # In the bus thread: the tick's truth came before its clock on the same link.
+        self._wait_truth(tick.t)
+        self.publish(tick.t)
+
     def _run_lockstep(self, node: Node, stop: StopFlag) -> None:
         assert self.follower is not None
-        while not stop:
-            tick = self.follower.next_tick(stop)
-            if tick is None:
-                continue
-            if tick.tick % self.period_ticks != 0:
-                continue
-            self._wait_truth(tick.t, stop)
-            self.publish(tick.t)
-            node.counters.ticks += 1
-            self.follower.done(tick)
+        self.follower.wait(stop)
+        node.counters.ticks += self.follower.ticks
