@@ -14,8 +14,12 @@ x-mrc:
   backoff: {initial: 0.5, max: 10, reset: 10}
   # Operator first, so the robot is not driven while the rest stop; recorder last of all.
   stop_order: [stick, controller, simulator, safety, recorder]
+  # `mrc up --secure`: the router with credentials and an ACL; each service logs in as the
+  # user of its name with its password from env_file (both made by `mrc secrets`).
   secure:
     router_config: ${MRC_SECURE_ROUTER_CONFIG:-./router-secure.json5}
+    env_file: ${MRC_SECURE_ENV_FILE:-./secrets/credentials.env}
+    watcher: monitor          # the read-only user mrc up watches liveliness tokens as
   services:
     recorder: {alive: recorder}
     safety: {alive: safety}

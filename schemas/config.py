@@ -138,12 +138,15 @@ class SensorParams(_Section):
 
 
 class ServoParams(_Section):
-    """Wheel servo: PI on wheel speed with feed-forward of the reference acceleration."""
+    """Wheel servo: PI on observed wheel speed with feed-forward of the reference acceleration."""
 
     kp: NonNeg = 0.25  # N m per rad/s of wheel speed error
     ki: NonNeg = 5.0  # N m per rad of integrated wheel speed error
     feedforward: bool = True
     torque_limit: Pos = 1.2  # N m, the servo never commands more
+    # rad/s: the wheel-speed observer's poles. Well above the PI loop's (26 and 84 rad/s on
+    # travel), well below 1 kHz; its speed noise from 500 PPR counts is ~1 % of count differences.
+    observer_bandwidth: Pos = 150.0
 
 
 class TimingParams(_Section):
@@ -212,7 +215,7 @@ def read_table(path: Path) -> Any:
             return yaml.safe_load(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(path), "<syntax>", str(exc)) from exc
-    except yaml.YAMLError as exc:
+    except (yaml.YAMLError, ValueError, RecursionError) as exc:
         raise ConfigError(str(path), "<syntax>", str(exc).replace("\n", " ")) from exc
     raise ConfigError(str(path), "<file>", f"unknown format '{suffix}' (use .toml, .yaml or .json)")
 

@@ -164,6 +164,6 @@ def load_course_text(text: str, source: str, body_radius: float = 0.11) -> Cours
 
     try:
         data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
+    except (yaml.YAMLError, ValueError, RecursionError) as exc:
         raise CourseError(source, "<syntax>", str(exc).replace("\n", " ")) from exc
     return course_from_data(data, source, body_radius)

@@ -33,6 +33,9 @@ def experiment(
         bool, typer.Option("--realtime", help="run on the wall clock instead of lockstep")
     ] = False,
     config: Annotated[Path | None, typer.Option("--config", help="configuration file")] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="run even if Eq. (15) fails for the course")
+    ] = False,
     fig10: Annotated[
         Path | None, typer.Option("--fig10", help="Fig. 10 PNG (default OUT/fig10.png)")
     ] = None,
@@ -50,7 +53,9 @@ def experiment(
     cfg = load_config(config)
     conds = parse_conditions(conditions)
     ops = parse_operators(operators)
-    load_course(course, cfg.robot.body_radius)
+    from services.controller.guard import check_eq15
+
+    check_eq15(cfg, load_course(course, cfg.robot.body_radius), force=force)
     text = course_path(course).read_text(encoding="utf-8")
     name = Path(course).stem if course.endswith((".yaml", ".yml", ".json", ".toml")) else course
     plan = make_plan(ops, conds, name, text, seed, cfg)
@@ -75,7 +80,13 @@ def experiment(
         study = Study(
             plan,
             cfg,
-            StudySettings(out_dir=out, config_path=config, lockstep=not realtime),
+            StudySettings(
+                out_dir=out,
+                config_path=config,
+                lockstep=not realtime,
+                course=course,
+                force=force,
+            ),
             on_trial_end=ended,
             on_status=status,
         )

@@ -94,6 +94,15 @@ def controller(
     condition: Annotated[
         str, typer.Option("--condition", envvar="MRC_CONDITION", help="a1, a2, a3 or a4")
     ] = "a3",
+    course: Annotated[
+        str,
+        typer.Option(
+            "--course", envvar="MRC_COURSE", help="course whose corridor Eq. (15) is checked on"
+        ),
+    ] = "corridor",
+    force: Annotated[
+        bool, typer.Option("--force", help="run even if Eq. (15) fails for the course")
+    ] = False,
     lockstep: LockstepOpt = False,
     await_runs: AwaitOpt = False,
     config: ConfigOpt = None,
@@ -103,11 +112,15 @@ def controller(
     verbose: VerboseOpt = False,
 ) -> None:
     """Run the reference model and wheel servo: stick, encoders, IR in; motor out."""
+    from schemas.course import load_course
     from schemas.errors import ConfigError
     from schemas.messages import CONDITIONS
+    from services.controller.guard import check_eq15
     from services.controller.node import ControllerService, ControllerSettings
 
     setup_logging(verbose)
+    cfg = load_config(config)
+    check_eq15(cfg, load_course(course, cfg.robot.body_radius), force=force)
     if condition not in CONDITIONS:
         raise ConfigError(
             "--condition", condition, f"unknown condition (use {', '.join(CONDITIONS)})"
@@ -119,7 +132,7 @@ def controller(
         ControllerSettings(
             robots=robots, group=g, lockstep=lockstep, condition=cond, await_runs=await_runs
         ),
-        load_config(config),
+        cfg,
     )
     run_node(svc.name, _node(svc.name, g, connect, user, password), open_bus, svc.setup, svc.run)
 

@@ -39,6 +39,8 @@ class StudySettings:
     out_dir: Path
     config_path: Path | None
     lockstep: bool = True
+    course: str = "corridor"  # name or file, for the services' start-up checks
+    force: bool = False  # run even if Eq. (15) fails for the course
     round_timeout: float = 900.0  # s of wall time a round may take
     ready_timeout: float = 60.0
 
@@ -228,10 +230,25 @@ class Study:
         common = ["--group", group, *[a for r in robots for a in ("--robot", r)]]
         mode = ["--lockstep"] if self.s.lockstep else ["--realtime"]
         self.on_status(f"round {j + 1}/{len(self.plan.rounds)}: starting services")
+        course = ["--course", self.s.course]
         sim = self._start(
-            f"simulator-{group}", "simulator", *common, *mode, "--await-runs", "--exit-when-done"
+            f"simulator-{group}",
+            "simulator",
+            *common,
+            *mode,
+            *course,
+            "--await-runs",
+            "--exit-when-done",
         )
-        ctl = self._start(f"controller-{group}", "controller", *common, *mode, "--await-runs")
+        ctl = self._start(
+            f"controller-{group}",
+            "controller",
+            *common,
+            *mode,
+            *course,
+            *(["--force"] if self.s.force else []),
+            "--await-runs",
+        )
         stk = self._start(f"stick-{group}", "stick", "--source", "run", *common, *mode)
         round_children = [sim, ctl, stk]
         try:

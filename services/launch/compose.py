@@ -35,6 +35,7 @@ _X_MRC_KEYS = {
     "services",
 }
 _X_SERVICE_KEYS = {"alive", "ready_line", "ready_timeout"}
+_X_SECURE_KEYS = {"router_config", "env_file", "users", "watcher"}
 
 
 @dataclass(frozen=True)
@@ -125,6 +126,11 @@ class ComposeSpec:
     backoff: Backoff = Backoff()
     secure_router_config: Path | None = None
     robot: str = DEFAULT_ROBOT
+    # --secure: credentials file (MRC_PASSWORD_<USER>=...), service -> user (default: the
+    # service's name), and the user the supervisor watches liveliness as.
+    secure_env_file: Path | None = None
+    secure_users: Mapping[str, str] = field(default_factory=dict)
+    secure_watcher: str | None = None
 
 
 @dataclass(frozen=True)
@@ -141,6 +147,7 @@ class ProcessSpec:
     stop_timeout: float = DEFAULT_STOP_TIMEOUT
     mkdirs: tuple[Path, ...] = ()  # writable bind-mount sources to create first, as docker does
     stdin_open: bool = False
+    cwd: Path | None = None  # None: the supervisor's
 
 
 @dataclass(frozen=True)
@@ -153,6 +160,8 @@ class LaunchPlan:
     router: str
     kill_timeout: float = DEFAULT_KILL_TIMEOUT
     backoff: Backoff = Backoff()
+    watch_user: str | None = None  # --secure: the supervisor's own credentials
+    watch_password: str | None = None
 
     def process(self, name: str) -> ProcessSpec:
         """The process called `name` (KeyError if there is none)."""
@@ -378,9 +387,18 @@ def parse_compose(
     stop = _stop_order(x.get("stop_order"), order, router, source)
     secure = _mapping(x.get("secure", {}) or {}, source, "x-mrc.secure")
     for k in secure:
-        if k != "router_config":
-            raise ConfigError(source, f"x-mrc.secure.{k}", "unknown key (known: ['router_config'])")
+        if k not in _X_SECURE_KEYS:
+            raise ConfigError(
+                source, f"x-mrc.secure.{k}", f"unknown key (known: {sorted(_X_SECURE_KEYS)})"
+            )
     secure_cfg = _opt_string(secure.get("router_config"), source, "x-mrc.secure.router_config")
+    secure_env = _opt_string(secure.get("env_file"), source, "x-mrc.secure.env_file")
+    users_raw = _mapping(secure.get("users", {}) or {}, source, "x-mrc.secure.users")
+    secure_users: dict[str, str] = {}
+    for n, u in users_raw.items():
+        if n not in parsed:
+            raise ConfigError(source, f"x-mrc.secure.users.{n}", "names no service of the file")
+        secure_users[n] = _string(u, source, f"x-mrc.secure.users.{n}")
     return ComposeSpec(
         source=source,
         base_dir=base_dir,
@@ -391,6 +409,9 @@ def parse_compose(
         backoff=_backoff(x.get("backoff"), source),
         secure_router_config=None if secure_cfg is None else base_dir / secure_cfg,
         robot=robot,
+        secure_env_file=None if secure_env is None else base_dir / secure_env,
+        secure_users=secure_users,
+        secure_watcher=_opt_string(secure.get("watcher"), source, "x-mrc.secure.watcher"),
     )
 
 
@@ -701,6 +722,7 @@ def plan_launch(
                 )
         names = [n for n in names if n in only]
     chosen = {spec.router, *names}
+    credentials = _secure_credentials(spec, names) if secure else {}
     endpoint_re = re.compile(rf"\b(tcp|udp|tls|quic|ws)/{re.escape(spec.router)}:\d+\b")
 
     file_router = spec.services.get(spec.router)
@@ -717,6 +739,8 @@ def plan_launch(
             readiness=Readiness(line=ROUTER_READY_LINE, timeout=router_ready),
             robot=spec.robot,
             stop_timeout=file_router.stop_timeout if file_router else DEFAULT_STOP_TIMEOUT,
+            # The config's relative paths (the password dictionary) are relative to its folder.
+            cwd=None if router_cfg is None else router_cfg.parent,
         )
     ]
     for n in names:
@@ -733,6 +757,8 @@ def plan_launch(
             "MRC_CONNECT": endpoint,
             "PYTHONUNBUFFERED": "1",
         }
+        if n in credentials:
+            env["MRC_USER"], env["MRC_PASSWORD"] = credentials[n]
         processes.append(
             ProcessSpec(
                 name=n,
@@ -764,6 +790,7 @@ def plan_launch(
             replace(p, readiness=replace(p.readiness, timeout=ready_timeout)) for p in processes
         ]
     stop = tuple(n for n in spec.stop_order if n in chosen)
+    watch = credentials.get(_WATCHER)
     return LaunchPlan(
         processes=tuple(processes),
         stop_order=(*stop, spec.router),
@@ -771,7 +798,46 @@ def plan_launch(
         router=spec.router,
         kill_timeout=spec.kill_timeout,
         backoff=spec.backoff,
+        watch_user=None if watch is None else watch[0],
+        watch_password=None if watch is None else watch[1],
     )
+
+
+def password_var(user: str) -> str:
+    """The credentials-file variable of `user`'s password (`MRC_PASSWORD_CONTROLLER`)."""
+    return "MRC_PASSWORD_" + user.upper().replace("-", "_")
+
+
+_WATCHER = "\0watcher"  # key of the supervisor's own credentials (no service is named so)
+
+
+def _secure_credentials(spec: ComposeSpec, names: Sequence[str]) -> dict[str, tuple[str, str]]:
+    """(user, password) of each of `names`, and the watcher's, from x-mrc.secure.env_file
+    (none without one). A service without a password there is refused, named."""
+    if spec.secure_env_file is None:
+        return {}
+    where = "x-mrc.secure.env_file"
+    path = spec.secure_env_file
+    if not path.is_file():
+        raise ConfigError(spec.source, where, f"{path} does not exist (make it with `mrc secrets`)")
+    values = read_env_file(path)
+    wanted = {n: spec.secure_users.get(n, n) for n in names}
+    if spec.secure_watcher is not None:
+        wanted[_WATCHER] = spec.secure_watcher
+    out: dict[str, tuple[str, str]] = {}
+    for n, user in wanted.items():
+        var = password_var(user)
+        pw = values.get(var)
+        if not pw:
+            who = "the supervisor" if n == _WATCHER else f"service '{n}'"
+            raise ConfigError(
+                spec.source,
+                where,
+                f"{path} has no {var} for {who} (user '{user}'): is the user in the router "
+                "config's ACL? then run `mrc secrets`",
+            )
+        out[n] = (user, pw)
+    return out
 
 
 def _host_path(value: str, mounts: Sequence[Mount]) -> str:

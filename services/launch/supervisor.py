@@ -119,6 +119,10 @@ class Supervisor:
         self.output = output
         self.exit_with = exit_with
         self._bus_settings = bus_settings or BusSettings(connect=(plan.endpoint,))
+        if plan.watch_user is not None:  # --secure: watch liveliness as the plan's own user
+            self._bus_settings = self._bus_settings.model_copy(
+                update={"user": plan.watch_user, "password": plan.watch_password}
+            )
         self._bus_factory = bus_factory
         self._cwd = cwd
         self._children = {p.name: _Child(p) for p in plan.processes}
@@ -299,7 +303,7 @@ class Supervisor:
                 stdout=subprocess.PIPE,
                 stderr=subprocess.PIPE,
                 env=dict(spec.env),
-                cwd=self._cwd,
+                cwd=str(spec.cwd) if spec.cwd is not None else self._cwd,
                 # Own process group: a terminal's Ctrl-C reaches only the supervisor, which
                 # then stops the services in order.
                 start_new_session=True,
