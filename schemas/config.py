@@ -144,8 +144,8 @@ class ServoParams(_Section):
     ki: NonNeg = 5.0  # N m per rad of integrated wheel speed error
     feedforward: bool = True
     torque_limit: Pos = 1.2  # N m, the servo never commands more
-    # rad/s: the wheel-speed observer's poles. Well above the PI loop's (26 and 84 rad/s on
-    # travel), well below 1 kHz; its speed noise from 500 PPR counts is ~1 % of count differences.
+    # rad/s: the wheel-speed observer's poles. Above the PI loop's on travel (26 and 84 rad/s),
+    # well below 1 kHz; its speed noise from 500 PPR counts is ~4 % of a count difference's.
     observer_bandwidth: Pos = 150.0
 
 

@@ -17,12 +17,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from schemas.config import Config
-from services.controller.stack import ControllerBatch
+from services.controller.stack import ControllerBatch, ControlStep
+from services.simulator.carried_object import ObjectState
+from services.simulator.plant import PlantState
 from services.simulator.stack import SimulatorBatch, TruthRows
 from services.stick.node import Operators, operator_number
 from services.trial import TrialSpec
 
 TruthSink = Callable[[int, float, TruthRows], None]
+# Every tick, after the controller: tick, t, the plant and object as physics left them at t
+# (accel = dv/dt of the last physics step, from motor k−1), and the controller's step k.
+TickSink = Callable[[int, float, PlantState, ObjectState, ControlStep], None]
 
 
 @dataclass
@@ -39,8 +44,13 @@ def run_inprocess(
     specs: Sequence[TrialSpec],
     keep_truth: bool = False,
     on_truth: TruthSink | None = None,
+    on_tick: TickSink | None = None,
 ) -> list[TrialOutcome]:
-    """Run `specs` (one course, synthetic operators) side by side to their ends."""
+    """Run `specs` (one course, synthetic operators) side by side to their ends.
+
+    `on_tick` (optional, for instrumentation) sees every tick of every robot, also of those
+    whose trial has ended but whose batch still runs.
+    """
     if not specs:
         return []
     course = specs[0].course
@@ -111,6 +121,8 @@ def run_inprocess(
         sticks = np.where(fresh[:, None], stick_now, 0.0)
         step = ctrl.step(sticks, ranges, counts, dt)
         torque = step.torque
+        if on_tick is not None:
+            on_tick(k, t, sim.state, sim.obj, step)
         if k % stick_every == 0 and rows is not None:
             obs = np.stack([rows.x, rows.y, rows.phi, rows.v, rows.omega], axis=1)
             left, right = ops.step_arrays(t, obs)

@@ -3,11 +3,23 @@
 Pure numpy over a batch axis; column 0 is the left wheel, 1 the right. Anti-windup by
 conditional integration (the integral holds while the output is saturated in the direction
 of the error) and a clamp of the integral to what the torque limit can use.
+
+Wheel speed comes from an observer, not from count differences. A 500 PPR encoder read every
+1 ms quantises a count difference to 0.165 rad/s of wheel speed, and through kp that is a
+torque jitter worth ±0.5 m/s² on the 5.4 kg robot (20 % of g cot δ). A count difference is
+also the mean speed over the last period, 1.5 periods behind the reference speed (for the end
+of the coming period) it was compared with, so every step of the reference acceleration became
+a torque kick on top of the feed-forward's. The observer runs the nominal robot (Eq. 1-2 with
+M0, I) on the torque it applied, plus a constant-acceleration disturbance (friction, load, a
+wall), and corrects it with the counts. The error is the reference speed for the end of the
+coming period less the speed the observer expects then under the feed-forward alone.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
@@ -19,6 +31,9 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
+# Counts are floor(angle · counts_per_rad): the wheel sits somewhere in [count, count + 1).
+_MID_COUNT = 0.5
+
 
 @dataclass(frozen=True)
 class ServoParams:
@@ -26,8 +41,9 @@ class ServoParams:
     ki: float  # N m per rad of integrated error
     feedforward: bool
     torque_limit: float  # N m at the wheel
+    observer_bandwidth: float  # rad/s: the speed observer's triple pole
     counts_per_rad: float  # encoder counts per wheel radian
-    mass0: float  # M0, kg: nominal robot for the feed-forward
+    mass0: float  # M0, kg: nominal robot for the feed-forward and the observer
     inertia: float  # I, kg m²
     half_track: float  # L, m
     wheel_radius: float  # R_w, m
@@ -39,6 +55,7 @@ class ServoParams:
             ki=cfg.servo.ki,
             feedforward=cfg.servo.feedforward,
             torque_limit=cfg.servo.torque_limit,
+            observer_bandwidth=cfg.servo.observer_bandwidth,
             counts_per_rad=cfg.plant.counts_per_rad,
             mass0=cfg.robot.mass0,
             inertia=cfg.robot.inertia,
@@ -46,21 +63,44 @@ class ServoParams:
             wheel_radius=cfg.robot.wheel_radius,
         )
 
+    @cached_property
+    def accel_per_torque(self) -> FloatArray:
+        """(2, 2) wheel accelerations per wheel torque on the nominal robot: from Eq. (1)-(2),
+        θ̈_l,r = [(τ_l + τ_r)/M0 ∓ L² (τ_r − τ_l)/I] / R_w²; symmetric."""
+        common = 1.0 / self.mass0
+        turn = self.half_track**2 / self.inertia
+        same, other = common + turn, common - turn
+        out: FloatArray = np.array([[same, other], [other, same]]) / self.wheel_radius**2
+        return out
+
 
 @dataclass(frozen=True)
 class ServoState:
-    """integral: ∫ speed error (rad), speed: last measured wheel speeds (rad/s), each (B, 2)."""
+    """Per robot and wheel, each (B, 2) unless noted.
+
+    integral: ∫ speed error (rad); speed: observed wheel speed at the last counts (rad/s);
+    disturbance: observed wheel acceleration the nominal robot does not explain (rad/s²);
+    phase: observed wheel angle less the last count (counts, ~[0, 1) when tracking);
+    torque: the last command, which acts until the next counts (N m).
+    """
 
     integral: FloatArray
     speed: FloatArray
+    disturbance: FloatArray
+    phase: FloatArray
+    torque: FloatArray
     last_counts: IntArray  # (B, 2)
     initialised: BoolArray  # (B,): False until the first counts have been recorded
 
     @classmethod
     def zeros(cls, b: int) -> ServoState:
+        z = np.zeros((b, 2))
         return cls(
-            integral=np.zeros((b, 2)),
-            speed=np.zeros((b, 2)),
+            integral=z.copy(),
+            speed=z.copy(),
+            disturbance=z.copy(),
+            phase=z + _MID_COUNT,
+            torque=z.copy(),
             last_counts=np.zeros((b, 2), dtype=np.int64),
             initialised=np.zeros(b, dtype=np.bool_),
         )
@@ -74,49 +114,82 @@ def feedforward_torque(p: ServoParams, v_dot: FloatArray, omega_dot: FloatArray)
     return out * p.wheel_radius
 
 
+def nominal_wheel_accel(p: ServoParams, torque: FloatArray) -> FloatArray:
+    """Wheel accelerations (B, 2), rad/s², that `torque` gives the nominal robot (Eq. 1-2)."""
+    out: FloatArray = torque @ p.accel_per_torque
+    return out
+
+
+def observer_gains(bandwidth: float, dt: float) -> tuple[float, float, float]:
+    """Gains (angle, speed, disturbance; in counts per period^k) that put the observer's three
+    error poles at z = exp(−bandwidth·dt): the predict-correct filter's characteristic
+    polynomial is then (z − p)³."""
+    p = math.exp(-bandwidth * dt)
+    q = 1.0 - p
+    return 1.0 - p**3, 1.5 * q * q * (1.0 + p), q**3
+
+
 def servo_step(
     p: ServoParams, state: ServoState, ref: RefOutput, counts: IntArray, dt: float
 ) -> tuple[ServoState, FloatArray]:
     """Torques (B, 2) in N m, always finite and within ±torque_limit.
 
     The first call for a robot only records its counts (torque 0). A non-finite reference
-    counts as zero, and a dt that is not positive keeps the last speed and integral.
+    counts as zero, and a dt that is not positive keeps the observer and the integral.
     """
     counts = np.asarray(counts, dtype=np.int64)
     # Any input is allowed: overflow and NaN are cleaned up below, never raised.
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        torque, integral, measured = _law(p, state, ref, counts, dt)
+        return _law(p, state, ref, counts, dt)
 
-    new = ServoState(
-        integral=integral,
-        speed=np.where(np.isfinite(measured), measured, 0.0),
-        last_counts=counts.copy(),
-        initialised=np.ones_like(state.initialised),
-    )
-    return new, torque
+
+def _finite(x: FloatArray, fallback: float | FloatArray = 0.0) -> FloatArray:
+    return np.where(np.isfinite(x), x, fallback)
+
+
+def _observe(
+    p: ServoParams, state: ServoState, counts: IntArray, dt: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Observed speed (rad/s), disturbance (rad/s²) and phase (counts) at these counts."""
+    scale = p.counts_per_rad * dt  # rad/s -> counts per period
+    l_angle, l_speed, l_dist = observer_gains(p.observer_bandwidth, dt)
+    speed = state.speed * scale
+    dist = state.disturbance * (scale * dt)
+    accel = nominal_wheel_accel(p, state.torque) * (scale * dt) + dist
+    moved = (counts - state.last_counts).astype(np.float64)
+    phase = state.phase + speed + 0.5 * accel - moved
+    err = _MID_COUNT - phase
+    phase += l_angle * err
+    speed = (speed + accel + l_speed * err) / scale
+    dist = (dist + l_dist * err) / (scale * dt)
+    # A jump no observer can follow (garbage counts) restarts it at rest.
+    sane = np.isfinite(speed + dist + phase)
+    if not sane.all():
+        speed, dist = np.where(sane, speed, 0.0), np.where(sane, dist, 0.0)
+        phase = np.where(sane, phase, _MID_COUNT)
+    return speed, dist, phase
 
 
 def _law(
     p: ServoParams, state: ServoState, ref: RefOutput, counts: IntArray, dt: float
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Torque, new integral and measured wheel speed (B, 2)."""
+) -> tuple[ServoState, FloatArray]:
     ok_dt = bool(np.isfinite(dt) and dt > 0.0)
+    fresh = ~state.initialised
     if ok_dt:
-        delta = (counts - state.last_counts).astype(np.float64)
-        measured = delta / (p.counts_per_rad * dt)
+        speed, dist, phase = _observe(p, state, counts, dt)
     else:
-        measured = state.speed
-    measured = np.where(state.initialised[:, None], measured, 0.0)
+        speed, dist, phase = state.speed, state.disturbance, state.phase
 
-    target = np.stack([ref.wheel_l, ref.wheel_r], axis=1)
-    target = np.where(np.isfinite(target), target, 0.0)
-    error = target - measured
-    ff = feedforward_torque(p, ref.v_dot, ref.omega_dot) if p.feedforward else np.zeros_like(error)
-    ff = np.where(np.isfinite(ff), ff, 0.0)
+    target = _finite(np.stack([ref.wheel_l, ref.wheel_r], axis=1))
+    ff = feedforward_torque(p, ref.v_dot, ref.omega_dot) if p.feedforward else np.zeros_like(speed)
+    ff = _finite(ff)
+    # Reference and expected speed for the same instant, the end of this period. Not with the
+    # disturbance: against a wall it is the reaction to the last torque, not to this one.
+    step_dt = dt if ok_dt else 0.0
+    error = target - (speed + nominal_wheel_accel(p, ff) * step_dt)
 
     lim = p.torque_limit
     base = ff + p.kp * error
-    step_dt = dt if ok_dt else 0.0
     candidate = state.integral + error * step_dt
     if p.ki > 0.0:
         # The integral never needs to hold more than twice the limit's worth of torque.
@@ -125,13 +198,22 @@ def _law(
     trial = base + p.ki * candidate
     # Conditional integration: freeze while saturated and the error pushes further out.
     winding = (np.abs(trial) > lim) & (np.sign(error) == np.sign(trial))
-    integral = np.where(winding, state.integral, candidate)
-    integral = np.where(np.isfinite(integral), integral, 0.0)
+    integral = _finite(np.where(winding, state.integral, candidate))
+    torque = _finite(np.clip(base + p.ki * integral, -lim, lim))
 
-    torque = np.clip(base + p.ki * integral, -lim, lim)
-    torque = np.where(np.isfinite(torque), torque, 0.0)
-    fresh = ~state.initialised
-    torque = np.where(fresh[:, None], 0.0, torque)
-    integral = np.where(fresh[:, None], 0.0, integral)
-
-    return torque, integral, measured
+    if fresh.any():
+        # A robot's first counts: nothing to compare them with yet.
+        f = fresh[:, None]
+        torque, integral = np.where(f, 0.0, torque), np.where(f, 0.0, integral)
+        speed, dist = np.where(f, 0.0, speed), np.where(f, 0.0, dist)
+        phase = np.where(f, _MID_COUNT, phase)
+    new = ServoState(
+        integral=integral,
+        speed=speed,
+        disturbance=dist,
+        phase=phase,
+        torque=torque,
+        last_counts=counts.copy(),
+        initialised=np.ones_like(state.initialised),
+    )
+    return new, torque

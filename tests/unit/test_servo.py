@@ -18,7 +18,23 @@ from services.controller.reference import (
     condition_modes,
     reference_step,
 )
-from services.controller.servo import ServoParams, ServoState, feedforward_torque, servo_step
+from services.controller.servo import (
+    ServoParams,
+    ServoState,
+    feedforward_torque,
+    nominal_wheel_accel,
+    observer_gains,
+    servo_step,
+)
+from services.simulator.carried_object import ObjectParams, ObjectState, object_step
+from services.simulator.plant import (
+    PlantParams,
+    PlantState,
+    encoder_counts,
+    plant_step,
+    wheel_speeds,
+)
+from services.simulator.walls import Walls
 
 CFG = Config()
 P = ServoParams.from_config(CFG)
@@ -46,12 +62,37 @@ def test_first_call_only_records_counts() -> None:
     assert s.integral.tolist() == [[0.0, 0.0]]
 
 
-def test_speed_from_count_differences() -> None:
-    s, _ = servo_step(P, ServoState.zeros(1), ref_of(0, 0), counts(1000, 1000), DT)
-    s, _ = servo_step(P, s, ref_of(0, 0), counts(1100, 900), DT)
-    np.testing.assert_allclose(
-        s.speed, [[100 / (P.counts_per_rad * DT), -100 / (P.counts_per_rad * DT)]]
-    )
+def test_observer_gains_put_a_triple_pole_at_the_bandwidth() -> None:
+    # Predict-correct filter on [angle, speed, acceleration] in counts per period^k: the
+    # estimate's error evolves by (I − l c) A with c the angle row of A.
+    l1, l2, l3 = observer_gains(P.observer_bandwidth, DT)
+    a = np.array([[1.0, 1.0, 0.5], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])
+    err = a - np.outer([l1, l2, l3], a[0])
+    pole = math.exp(-P.observer_bandwidth * DT)
+    np.testing.assert_allclose(np.poly(err), np.poly([pole] * 3), atol=1e-12)
+
+
+def test_observed_speed_is_the_count_rate_without_the_quantisation() -> None:
+    # A wheel turning at a constant 10.3 rad/s: 62.3 counts a period, so count differences
+    # flip between 62 and 63 (±0.08 rad/s). The observer settles on the true speed.
+    pure = dataclasses.replace(P, kp=0.0, ki=0.0)  # no torque: the nominal robot coasts
+    w = 10.3
+    s = ServoState.zeros(1)
+    est, raw = [], []
+    for k in range(600):
+        angle = 0.123 + w * k * DT
+        c = math.floor(angle * P.counts_per_rad)
+        prev = s.last_counts[0, 0]
+        s, _ = servo_step(pure, s, ref_of(0, 0), counts(c, -c - 1), DT)
+        if k >= 300:
+            est.append(s.speed[0])
+            raw.append((c - prev) / (P.counts_per_rad * DT))
+    e, r = np.array(est), np.array(raw)
+    assert np.abs(e[:, 0] - w).max() < 0.005 * w
+    assert np.abs(e[:, 1] + w).max() < 0.005 * w
+    assert np.abs(r - w).max() > 0.05  # what a count difference would have been
+    assert e[:, 0].std() < 0.1 * r.std()  # ~4 %
+    np.testing.assert_allclose(s.disturbance, 0.0, atol=1.0)  # rad/s²: nothing unexplained
 
 
 def test_feedforward_is_the_nominal_robot() -> None:
@@ -63,6 +104,15 @@ def test_feedforward_is_the_nominal_robot() -> None:
     s, _ = servo_step(pure, ServoState.zeros(1), ref_of(0, 0), counts(0, 0), DT)
     _, out = servo_step(pure, s, ref_of(5.0, -5.0, 2.0, 3.0), counts(7, 9), DT)
     np.testing.assert_allclose(out, tau)
+
+
+def test_observer_model_is_the_feedforwards_robot() -> None:
+    # The observer's nominal robot turns the feed-forward torque back into the reference's
+    # wheel accelerations (Eq. 5 differentiated).
+    v_dot, omega_dot = np.array([1.3, -0.2, 0.0]), np.array([0.7, 2.0, -5.0])
+    acc = nominal_wheel_accel(P, feedforward_torque(P, v_dot, omega_dot))
+    expected = np.stack([v_dot - P.half_track * omega_dot, v_dot + P.half_track * omega_dot], 1)
+    np.testing.assert_allclose(acc, expected / P.wheel_radius, rtol=1e-12, atol=1e-9)
 
 
 def test_anti_windup() -> None:
@@ -131,3 +181,52 @@ def test_tracks_the_reference_on_the_nominal_plant() -> None:
             worst = max(worst, abs(v - out.v[0]), P.half_track * abs(w - out.omega[0]))
     print(f"servo tracking: worst speed error {worst * 1000:.1f} mm/s away from transients")
     assert worst < 0.02
+
+
+def test_servo_on_the_simulated_plant_follows_a3() -> None:
+    """Reference (a3) -> servo -> the simulator's plant (5.4 kg, friction, torque limit,
+    500 PPR encoders) -> the carried object, ticked in the in-process runner's order.
+
+    Full sticks from rest, then full reverse; a second robot the same on a curve. The
+    tumble limit holds the reference at v̇max = g cot δ; the real robot must follow it
+    within 10 % and hold the reference speed within 2 % once it has settled."""
+    cfg = CFG
+    rp = RefParams.from_config(cfg)
+    pp = PlantParams.from_config(cfg)
+    op = ObjectParams.from_config(cfg)
+    far = Walls.from_segments(np.array([[[100.0, -1.0], [100.0, 1.0]]]))
+    modes = condition_modes(["a3", "a3"])
+    ref, servo = RefState.zeros(2), ServoState.zeros(2)
+    plant, obj = PlantState.at(np.zeros((2, 3))), ObjectState.rest(2)
+    nothing = np.full((2, rp.layout.count), np.nan)
+    phase = 1500  # ticks per stick phase
+    forward, reverse = np.array([[1.0, 1.0], [1.0, 0.6]]), np.array([[-1.0, -1.0], [-0.6, -1.0]])
+    torque = np.zeros((2, 2))
+    wheel_ref = np.zeros((2, 2))  # the reference wheel speeds for the current tick
+    peak = np.zeros(2)
+    worst_settled = 0.0
+    for k in range(2 * phase + 1):
+        if k > 0:
+            plant = plant_step(pp, plant, torque, np.zeros(2, np.bool_), far, DT)
+            obj = object_step(op, obj, plant.accel, DT)
+            peak = np.maximum(peak, np.abs(plant.accel))
+            if phase - 300 <= k <= phase or 2 * phase - 300 <= k:  # settled, sticks held
+                wheels = wheel_speeds(pp, plant.v, plant.omega)
+                worst_settled = max(
+                    worst_settled, float((np.abs(wheels - wheel_ref) / np.abs(wheel_ref)).max())
+                )
+        c = encoder_counts(pp, plant)
+        sticks = np.zeros((2, 2)) if k == 0 else forward if k <= phase else reverse
+        ref, out = reference_step(rp, modes, ref, sticks[:, 0], sticks[:, 1], nothing, DT)
+        servo, torque = servo_step(P, servo, out, c, DT)
+        wheel_ref = np.stack([out.wheel_l, out.wheel_r], axis=1)
+    limit = cfg.accel_limit
+    print(
+        f"servo on the plant, a3: peak |a| / v̇max {np.round(peak / limit, 4).tolist()},"
+        f" settled wheel speed error {worst_settled:.2%}"
+    )
+    assert (peak <= 1.10 * limit).all()
+    assert worst_settled < 0.02
+    assert abs(ref.v[0]) > 1.2  # it did reverse to speed
+    assert not obj.toppled.any()
+    assert np.abs(obj.tilt).max() < math.radians(0.5)

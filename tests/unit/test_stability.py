@@ -65,3 +65,36 @@ def test_eq15_fails_below_min_c_phi_and_is_sufficient_for_eq14() -> None:
 def test_bad_arguments_name_the_field(d: float, v: float, field: str) -> None:
     with pytest.raises(ConfigError, match=field):
         analyse(Config(), d, v)
+
+
+@pytest.mark.parametrize(
+    ("angles", "c_phi", "alpha", "n", "d", "v0"),
+    [((40.0, 70.0), 3.0, 4.0, 4, 0.35, 1.6), ((30.0, 50.0), 3.0, 4.0, 4, 0.18, 1.0),
+     ((30.0, 50.0), 0.2, 4.0, 4, 0.18, 1.0), ((25.0,), 1.0, 2.5, 2, 0.25, 0.4)],
+)  # fmt: skip
+def test_eq12_eigenvalues_are_the_eq13_roots(
+    angles: tuple[float, ...], c_phi: float, alpha: float, n: int, d: float, v0: float
+) -> None:
+    ref = ReferenceParams(m=len(angles), sensor_angles_deg=angles, c_phi=c_phi, alpha=alpha, n=n)
+    r = analyse(Config(reference=ref), d, v0)
+    inertia, radius = 0.056, 0.11
+    psi = np.radians(angles)
+    a = d / np.cos(psi) - radius  # Eq. (7)
+    b = d * np.sin(psi) / np.cos(psi) ** 2
+    c = 1 / np.cos(psi)
+    p = a ** (-(n + 1) / n) / n  # Eq. (8): −d/dd of d^(−1/n) at a
+    big_a = np.array(
+        [
+            [0.0, 1.0, 0.0],
+            [
+                -2 / inertia * np.sum(alpha * p * b),
+                -c_phi / inertia,
+                2 / inertia * np.sum(alpha * p * c),
+            ],
+            [-v0, 0.0, 0.0],
+        ]
+    )  # Eq. (12), z = [φ_s, φ̇_s, x_s]
+    eig = np.sort_complex(np.linalg.eigvals(big_a))
+    np.testing.assert_allclose(eig, np.sort_complex(np.array(r.roots)), rtol=1e-9, atol=1e-9)
+    # Eq. (14) is Routh-Hurwitz for the cubic: it holds exactly when every root is stable.
+    assert r.eq14 == bool((eig.real < 0).all()) == r.stable
