@@ -5,9 +5,12 @@ forward), finds itself on the course centreline, picks a speed from its preferre
 the bends ahead, aims at a look-ahead point (pure pursuit), turns the wanted (v, ω) into
 sticks through its rough steady-state model of the robot (v = (u_l+u_r)/C_v,
 ω = (u_r−u_l)L/C_φ, u = stick · stick_force), and moves its hands through a first-order
-lag. Remnant noise and mistakes (jabs, late turns, hard stops, over-corrections) are drawn
-at construction from each robot's own generator, keyed by (seed, profile number), so a
-robot's sticks depend only on its own seed, profile and truth.
+lag. After touching a wall it backs off, then drives on slower for a while (shaken); when
+the robot has not moved for a while though it wants to go (in a2-a4 the avoidance can hold
+it), it pushes both sticks straight ahead until the robot gets going. Remnant noise and
+mistakes (jabs, late turns, hard stops, over-corrections) are drawn at construction from
+each robot's own generator, keyed by (seed, profile number), so a robot's sticks depend
+only on its own seed, profile and truth.
 """
 
 from __future__ import annotations
@@ -34,6 +37,9 @@ PROGRESS_WINDOW = 1.0  # m: progress may move this far per step (either way)
 REFRACTORY = 1.0  # s: no second hard stop / over-correction / back-up this soon after one
 STUCK_CLEARANCE = 0.015  # m: a body this close to a wall is stuck against it
 SLOW = 0.15  # m/s: below this a hard stop for "too close" makes no sense
+STALL_MOVE = 0.05  # m: a robot that has moved less than this since ...
+STALL_ANGLE = math.radians(20.0)  # ... and turned less than this looks stuck to the driver
+STALL_WANT = 0.05  # m/s: ... if it wants to go at least this fast
 EVENT_DRAWS = 256  # pre-drawn uniforms per robot for hard stops and over-corrections
 
 
@@ -157,6 +163,10 @@ class OperatorBatch:
         self.over_prev = np.zeros(B, dtype=bool)
         self.over_n = np.zeros(B, dtype=np.intp)
         self.backup_until = np.full(B, -np.inf)
+        self.shaken_until = np.full(B, -np.inf)
+        self.stall_since = np.zeros(B)
+        self.anchor = np.full((3, B), np.nan)  # x, y, phi where it last saw the robot move
+        self.push_until = np.full(B, -np.inf)
         # What it wanted at the last step (for logs and tuning).
         self.v_des = np.zeros(B)
         self.omega_des = np.zeros(B)
@@ -287,11 +297,16 @@ class OperatorBatch:
         v_cmd = v_des * np.maximum(np.cos(alpha), 0.0)  # turn towards the point first
         omega_des = steer * 2.0 * np.sin(alpha) / dist * np.maximum(v_cmd, TURN_SPEED)
 
-        # Touching a wall: back off for a moment.
+        # Touching a wall: back off for a moment, then go on shaken (slower) for a while.
         stuck = clearance(xy, self.segs, self.radius) < STUCK_CLEARANCE
         start_backup = stuck & (t >= self.backup_until + REFRACTORY)
         self.backup_until = np.where(start_backup, t + p["backup_time"], self.backup_until)
+        self.shaken_until = np.where(
+            start_backup, t + p["backup_time"] + p["shaken_time"], self.shaken_until
+        )
         backing = t < self.backup_until
+        shaken = ~backing & (t < self.shaken_until)
+        v_cmd = np.where(shaken, np.minimum(v_cmd, p["shaken_speed"] * v_des), v_cmd)
         v_cmd = np.where(backing, -p["backup_speed"], v_cmd)
         omega_des = np.where(backing, 0.0, omega_des)
 
@@ -317,6 +332,24 @@ class OperatorBatch:
         c_sum = _clamp(u_sum / self.b_force, -room, room)
         cmd_l = 0.5 * (c_sum - c_diff)
         cmd_r = 0.5 * (c_sum + c_diff)
+
+        # Stalled: it wants to go but the robot has not moved (or turned) for a while, so it
+        # stops steering and pushes both sticks ahead, harder, and lets the robot find a way.
+        moved = np.hypot(xs - self.anchor[0], ys - self.anchor[1]) > STALL_MOVE
+        known = np.isfinite(self.anchor[2])
+        turned = ~known | (np.abs(_wrap(np.where(known, ph - self.anchor[2], 0.0))) > STALL_ANGLE)
+        wants = (v_des > STALL_WANT) & ~backing & (t >= self.hard_until)
+        reset = moved | turned | ~wants
+        self.anchor = np.where(reset, np.stack([xs, ys, ph]), self.anchor)
+        self.stall_since = np.where(reset, t, self.stall_since)
+        start_push = (t - self.stall_since >= p["stall_time"]) & (t >= self.push_until)
+        self.push_until = np.where(start_push, t + p["push_time"], self.push_until)
+        self.stall_since = np.where(start_push, t + p["push_time"], self.stall_since)
+        # ... until the robot gets going: then it drives as usual again.
+        self.push_until = np.where(np.abs(vs) >= v_des, -np.inf, self.push_until)
+        pushing = t < self.push_until
+        cmd_l = np.where(pushing, p["push_level"], cmd_l)
+        cmd_r = np.where(pushing, p["push_level"], cmd_r)
 
         # Hands: first-order lag, then remnant; jabs and hard stops override.
         a = 1.0 - np.exp(-dt / p["lag"])

@@ -64,14 +64,26 @@ class OperatorProfile:
     overcorrect_trigger: float = 0.35  # rad: heading error to the look-ahead point that
     # counts as large
     backup_speed: float = 0.2  # m/s: reverses at this speed after touching a wall
-    backup_time: float = 0.8  # s
+    backup_time: float = 1.2  # s
+    shaken_time: float = 5.0  # s: after backing off it drives on slower for this long
+    shaken_speed: float = 0.5  # 0..1: share of the speed it wants that it dares while shaken
+    stall_time: float = 1.0  # s: wanting to go, robot still this long: it pushes ahead
+    push_time: float = 3.0  # s: it pushes both sticks straight ahead at most this long
+    push_level: float = 1.0  # stick: how far it pushes them
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, float) and not math.isfinite(value):
                 raise OperatorError(f"operator profile {self.number}: {f.name} is not finite")
-        unit = ("anticipation", "bend_margin", "max_deflection", "jab_reverse")
+        unit = (
+            "anticipation",
+            "bend_margin",
+            "max_deflection",
+            "jab_reverse",
+            "shaken_speed",
+            "push_level",
+        )
         prob = ("late_turn_prob", "hard_stop_prob", "overcorrect_prob")
         for name in (*unit, *prob, "jab_size", "hard_stop_level"):
             if not 0.0 <= getattr(self, name) <= 1.0:
@@ -81,7 +93,8 @@ class OperatorProfile:
         positive = (
             "delay", "lag", "remnant_tau", "preferred_speed", "look_ahead", "preview",
             "bend_window", "decel", "jab_duration", "belief_cv", "belief_cphi", "belief_force",
-            "hard_stop_duration", "overcorrect_duration", "backup_time",
+            "hard_stop_duration", "overcorrect_duration", "backup_time", "shaken_time",
+            "stall_time", "push_time",
         )  # fmt: skip
         for name in positive:
             if getattr(self, name) <= 0.0:
@@ -105,22 +118,23 @@ class OperatorProfile:
 
 
 # Columns: label, delay, lag, anticipation, remnant, preferred_speed, max_deflection,
-# speed_gain, jab_rate, late_turn_prob, hard_stop_prob, overcorrect_prob.
+# speed_gain, jab_rate, late_turn_prob, late_turn_delay, hard_stop_prob, overcorrect_prob.
 _TABLE: dict[int, tuple[Any, ...]] = {
-    1: ("careful", 0.22, 0.20, 0.9, 0.02, 0.45, 0.55, 3.0, 0.00, 0.0, 0.0, 0.0),
-    2: ("cautious", 0.30, 0.25, 0.8, 0.03, 0.55, 0.60, 5.0, 0.01, 0.0, 0.2, 0.1),
-    3: ("steady", 0.18, 0.15, 0.8, 0.03, 0.70, 0.75, 8.0, 0.03, 0.1, 0.5, 0.2),
-    4: ("hesitant", 0.36, 0.28, 0.6, 0.05, 0.60, 0.70, 6.0, 0.02, 0.2, 0.4, 0.3),
-    5: ("keen", 0.25, 0.18, 0.7, 0.04, 0.80, 0.85, 12.0, 0.04, 0.2, 0.6, 0.3),
-    6: ("quick", 0.16, 0.12, 0.7, 0.05, 0.90, 0.90, 15.0, 0.05, 0.3, 0.7, 0.3),
-    7: ("distracted", 0.38, 0.22, 0.5, 0.06, 0.75, 0.80, 10.0, 0.06, 0.4, 0.5, 0.5),
-    8: ("bold", 0.28, 0.14, 0.6, 0.05, 1.00, 1.00, 20.0, 0.05, 0.3, 0.8, 0.4),
-    9: ("erratic", 0.32, 0.30, 0.4, 0.07, 1.10, 0.95, 18.0, 0.08, 0.5, 0.7, 0.5),
-    10: ("reckless", 0.24, 0.10, 0.5, 0.08, 1.20, 1.00, 30.0, 0.10, 0.6, 0.9, 0.6),
+    1: ("careful", 0.22, 0.20, 0.9, 0.02, 0.45, 0.55, 3.0, 0.00, 0.0, 0.8, 0.0, 0.0),
+    2: ("cautious", 0.30, 0.25, 0.8, 0.03, 0.55, 0.60, 5.0, 0.01, 0.0, 0.8, 0.2, 0.1),
+    3: ("steady", 0.18, 0.15, 0.8, 0.03, 0.70, 0.75, 8.0, 0.03, 0.2, 1.0, 0.5, 0.2),
+    4: ("hesitant", 0.36, 0.28, 0.6, 0.05, 0.60, 0.70, 6.0, 0.02, 0.3, 1.0, 0.4, 0.3),
+    5: ("keen", 0.25, 0.18, 0.7, 0.04, 0.80, 0.85, 12.0, 0.04, 0.3, 1.0, 0.5, 0.3),
+    6: ("quick", 0.16, 0.12, 0.7, 0.05, 0.90, 0.90, 15.0, 0.05, 0.3, 1.0, 0.7, 0.3),
+    7: ("distracted", 0.38, 0.22, 0.5, 0.06, 0.75, 0.80, 10.0, 0.06, 0.6, 1.3, 0.3, 0.5),
+    8: ("bold", 0.28, 0.14, 0.6, 0.05, 0.95, 1.00, 20.0, 0.05, 0.4, 1.1, 0.5, 0.4),
+    9: ("erratic", 0.32, 0.30, 0.4, 0.07, 1.00, 0.95, 18.0, 0.08, 0.6, 1.2, 0.4, 0.5),
+    10: ("reckless", 0.24, 0.10, 0.5, 0.08, 1.00, 1.00, 30.0, 0.10, 0.6, 1.2, 0.6, 0.6),
 }
 _COLUMNS = (
     "label", "delay", "lag", "anticipation", "remnant", "preferred_speed", "max_deflection",
-    "speed_gain", "jab_rate", "late_turn_prob", "hard_stop_prob", "overcorrect_prob",
+    "speed_gain", "jab_rate", "late_turn_prob", "late_turn_delay", "hard_stop_prob",
+    "overcorrect_prob",
 )  # fmt: skip
 
 NUMBERS = tuple(sorted(_TABLE))

@@ -219,7 +219,8 @@ def test_a_step_in_what_it_sees_shows_in_the_sticks_only_after_the_delay() -> No
 
 @pytest.mark.parametrize("lag", [0.1, 0.25])
 def test_hands_follow_a_constant_wish_with_the_first_order_lag(lag: float) -> None:
-    prof = profile(1).with_(lag=lag, **QUIET)
+    # A robot that never moves would make it push ahead after stall_time: not in this test.
+    prof = profile(1).with_(lag=lag, stall_time=10.0, **QUIET)
     K = 300
     still = np.zeros((K, 5, 1))  # at the start, at rest, looking down the corridor
     left, right = open_loop(OperatorBatch([prof], CORRIDOR, CFG, [0]), still)
@@ -306,3 +307,40 @@ def test_a_late_turn_starts_the_turn_late() -> None:
     drawn = float(OperatorBatch([late], ELBOW, CFG, [2]).late[0, 0])  # s, from its schedule
     assert 0.5 <= drawn <= 1.0
     assert onset(late) - onset(base) == pytest.approx(drawn, abs=0.05)
+
+
+def test_a_robot_that_does_not_move_is_pushed_straight_ahead_after_the_stall_time() -> None:
+    prof = profile(1).with_(**QUIET)
+    K = round((prof.stall_time + 1.0) / DT)
+    still = np.zeros((K, 5, 1))  # it wants to go, the robot stays put
+    left, right = open_loop(OperatorBatch([prof], CORRIDOR, CFG, [0]), still)
+    patient = prof.with_(stall_time=10.0)
+    left0, _ = open_loop(OperatorBatch([patient], CORRIDOR, CFG, [0]), still)
+    k0 = int(np.argmax(left[:, 0] != left0[:, 0]))  # the first push step
+    assert k0 * DT == pytest.approx(prof.stall_time, abs=1.5 * DT)
+    assert np.array_equal(left[:k0], left0[:k0])  # the same driver until then
+    # Then both sticks go to push_level through the hands' first-order lag, straight.
+    n = np.arange(1, K - k0 + 1)
+    x0 = left[k0 - 1, 0]
+    decay = np.exp(-DT / prof.lag) ** n
+    np.testing.assert_allclose(left[k0:, 0], prof.push_level + (x0 - prof.push_level) * decay)
+    np.testing.assert_allclose(left[k0:, 0], right[k0:, 0], rtol=1e-12)
+
+
+def test_after_touching_a_wall_it_backs_off_then_drives_on_slower() -> None:
+    prof = profile(1).with_(**QUIET)
+    t_touch = 0.5
+    K = round((t_touch + prof.delay + prof.backup_time + 0.5) / DT)  # within its refractory
+    # Cruising at 0.3 m/s on the centreline; from t_touch the body is 1 cm from the left wall.
+    truth = cruise(K)
+    truth[round(t_touch / DT) :, 1, 0] = 0.35 - CFG.robot.body_radius - 0.01
+    op = OperatorBatch([prof], CORRIDOR, CFG, [0])
+    left, right = open_loop(op, truth)
+    k_seen = round((t_touch + prof.delay) / DT)  # the first step that sees the touch
+    k_mid = k_seen + round(0.5 * prof.backup_time / DT)
+    assert left[k_seen - 1, 0] + right[k_seen - 1, 0] > 0.0  # driving on until it sees it
+    assert left[k_mid, 0] + right[k_mid, 0] < 0.0  # reversing
+    assert 0.0 < op.v_des[0] <= prof.shaken_speed * prof.preferred_speed + 1e-9  # shaken
+    calm = OperatorBatch([prof], CORRIDOR, CFG, [0])
+    open_loop(calm, cruise(K))  # the same drive without the touch
+    assert calm.v_des[0] > prof.shaken_speed * prof.preferred_speed + 0.05

@@ -1,0 +1,236 @@
+"""Calibration of the synthetic operators: the study's pattern (Table 2, Fig. 10) per seed.
+
+`study_pattern` runs every profile in every condition on one course, in process (the same
+code as the distributed services), judges each trial with the safety rules the report uses,
+and returns a table: per trial, and per (seed, condition) the operators that collided, that
+toppled the object, that finished, and the mean control time. `StudyTable.failures` lists
+where the table misses the pattern of DESIGN §7 (issue 5). Run as a module to print it:
+`python -m services.operator.calibrate [course] [seed ...]`.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from schemas.config import Config
+from schemas.course import course_path
+from schemas.messages import Condition, TruthState
+from services.inprocess import run_inprocess
+from services.operator.profiles import NUMBERS
+from services.safety.rules import SafetyRules
+from services.simulator.stack import TruthRows
+from services.trial import TrialSpec
+
+CONDITIONS: tuple[Condition, ...] = ("a1", "a2", "a3", "a4")
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """One trial as the report judges it; `time` is the control time (s) or None (timeout)."""
+
+    seed: int
+    operator: int
+    condition: Condition
+    time: float | None
+    collisions: int
+    toppled: bool
+    peak_accel_ratio: float  # peak |a| / (g cot δ)
+    min_clearance: float  # m
+
+
+@dataclass(frozen=True)
+class ConditionRow:
+    """One (seed, condition): operator counts and the mean control time of those finished."""
+
+    seed: int
+    condition: Condition
+    operators: int
+    collided: int  # operators with at least one collision
+    toppled: int
+    finished: int
+    mean_time: float | None  # s, over finished trials
+
+
+@dataclass(frozen=True)
+class StudyTable:
+    course: str
+    trials: tuple[TrialResult, ...]
+
+    @property
+    def seeds(self) -> tuple[int, ...]:
+        return tuple(sorted({r.seed for r in self.trials}))
+
+    def row(self, seed: int, condition: Condition) -> ConditionRow:
+        rs = [r for r in self.trials if r.seed == seed and r.condition == condition]
+        times = [r.time for r in rs if r.time is not None]
+        return ConditionRow(
+            seed=seed,
+            condition=condition,
+            operators=len(rs),
+            collided=sum(r.collisions > 0 for r in rs),
+            toppled=sum(r.toppled for r in rs),
+            finished=len(times),
+            mean_time=float(np.mean(times)) if times else None,
+        )
+
+    def rows(self) -> list[ConditionRow]:
+        return [self.row(s, c) for s in self.seeds for c in CONDITIONS]
+
+    def failures(self) -> list[str]:
+        """Where each seed misses the pattern: a1 collisions >= 2 and topples >= 6; a2, a3,
+        a4 no collisions; a3, a4 no topples; every trial of a2..a4 finished; mean control
+        time of a2 and a3 below a1's, a3 within 15 % of a2, a4 within 20 % of a3."""
+        out: list[str] = []
+        for s in self.seeds:
+            r = {c: self.row(s, c) for c in CONDITIONS}
+            if r["a1"].collided < 2:
+                out.append(f"seed {s}: a1 {r['a1'].collided} operators collided (< 2)")
+            if r["a1"].toppled < 6:
+                out.append(f"seed {s}: a1 {r['a1'].toppled} operators toppled (< 6)")
+            avoiding: tuple[Condition, ...] = ("a2", "a3", "a4")
+            for c in avoiding:
+                if r[c].collided:
+                    out.append(f"seed {s}: {c} {r[c].collided} operators collided")
+                if r[c].finished < r[c].operators:
+                    out.append(f"seed {s}: {c} {r[c].operators - r[c].finished} did not finish")
+            for c in avoiding[1:]:
+                if r[c].toppled:
+                    out.append(f"seed {s}: {c} {r[c].toppled} operators toppled")
+            t = {c: r[c].mean_time for c in CONDITIONS}
+            t1, t2, t3, t4 = t["a1"], t["a2"], t["a3"], t["a4"]
+            if t1 is None or t2 is None or t3 is None or t4 is None:
+                out.append(f"seed {s}: a condition has no finished trial")
+                continue
+            if not (t2 < t1 and t3 < t1):
+                out.append(f"seed {s}: a2/a3 not faster than a1 ({t1:.1f}, {t2:.1f}, {t3:.1f} s)")
+            if abs(t3 - t2) > 0.15 * t2:
+                out.append(f"seed {s}: a3 {t3:.1f} s not within 15 % of a2 {t2:.1f} s")
+            if abs(t4 - t3) > 0.20 * t3:
+                out.append(f"seed {s}: a4 {t4:.1f} s not within 20 % of a3 {t3:.1f} s")
+        return out
+
+    def format(self, per_trial: bool = False) -> str:
+        lines = [f"course {self.course}"]
+        if per_trial:
+            lines.append("seed op cond   time  coll topple  peak  minclr")
+            for r in self.trials:
+                tm = f"{r.time:6.2f}" if r.time is not None else "  none"
+                lines.append(
+                    f"{r.seed:4d} {r.operator:2d} {r.condition}  {tm} {r.collisions:5d} "
+                    f"{'yes' if r.toppled else 'no':>6} {r.peak_accel_ratio:5.2f} "
+                    f"{r.min_clearance:7.3f}"
+                )
+        lines.append("seed cond collided toppled finished mean_time")
+        for row in self.rows():
+            tm = f"{row.mean_time:9.2f}" if row.mean_time is not None else "     none"
+            lines.append(
+                f"{row.seed:4d} {row.condition:>4} {row.collided:5d}/{row.operators:<2d} "
+                f"{row.toppled:4d}/{row.operators:<2d} {row.finished:5d}/{row.operators:<2d} {tm}"
+            )
+        fails = self.failures()
+        lines.append("pattern holds" if not fails else "pattern misses:")
+        lines.extend(f"  {f}" for f in fails)
+        return "\n".join(lines)
+
+
+def _truth(k: int, t: float, rows: TruthRows, i: int) -> TruthState:
+    # model_construct: the rows come from the simulator, already valid; this is the hot path.
+    return TruthState.model_construct(
+        seq=k,
+        t=t,
+        x=float(rows.x[i]),
+        y=float(rows.y[i]),
+        phi=float(rows.phi[i]),
+        v=float(rows.v[i]),
+        omega=float(rows.omega[i]),
+        accel=float(rows.accel[i]),
+        lat_accel=float(rows.lat_accel[i]),
+        tilt=float(rows.tilt[i]),
+        slide=float(rows.slide[i]),
+        toppled=bool(rows.toppled[i]),
+        contact=bool(rows.contact[i]),
+        clearance=float(rows.clearance[i]),
+        peak_accel=float(rows.peak_accel[i]),
+        min_clearance=float(rows.min_clearance[i]),
+        sliding=bool(rows.sliding[i]),
+    )
+
+
+def _goal_side(rows: TruthRows, g0: np.ndarray, g1: np.ndarray) -> np.ndarray:
+    e = g1 - g0
+    out: np.ndarray = e[0] * (np.asarray(rows.y) - g0[1]) - e[1] * (np.asarray(rows.x) - g0[0])
+    return out
+
+
+def _within(rows: TruthRows, g0: np.ndarray, g1: np.ndarray) -> np.ndarray:
+    e = g1 - g0
+    along = (e[0] * (np.asarray(rows.x) - g0[0]) + e[1] * (np.asarray(rows.y) - g0[1])) / (e @ e)
+    out: np.ndarray = (along >= 0.0) & (along <= 1.0)
+    return out
+
+
+def study_pattern(
+    cfg: Config,
+    seeds: Sequence[int],
+    course: str = "corridor",
+    operators: Sequence[int] = NUMBERS,
+    conditions: Sequence[Condition] = CONDITIONS,
+) -> StudyTable:
+    """Every operator × condition × seed on `course` (a name or a path), in one batch."""
+    text = course_path(course).read_text()
+    specs = [
+        TrialSpec(
+            run_id=f"s{s}-op{o}-{c}",
+            robot=f"s{s}-op{o}-{c}",
+            operator=str(o),
+            condition=c,
+            course_name=course,
+            course_text=text,
+            seed=int(s),
+            body_radius=cfg.robot.body_radius,
+        )
+        for s in seeds
+        for o in operators
+        for c in conditions
+    ]
+    rules = [SafetyRules(cfg) for _ in specs]
+    done = np.zeros(len(specs), dtype=np.bool_)
+    g0, g1 = (np.asarray(g, dtype=np.float64) for g in specs[0].course.goal)
+    side = np.full(len(specs), np.nan)
+
+    def on_truth(k: int, t: float, rows: TruthRows) -> None:
+        # Judge a trial up to its goal crossing only, as the report does.
+        for i in np.flatnonzero(~done):
+            rules[i].feed(_truth(k, t, rows, int(i)))
+        now = _goal_side(rows, g0, g1)
+        done[:] |= (side * now < 0.0) & _within(rows, g0, g1)
+        side[:] = now
+
+    outcomes = run_inprocess(cfg, specs, on_truth=on_truth)
+    trials: list[TrialResult] = []
+    for spec, out, rule in zip(specs, outcomes, rules, strict=True):
+        s = rule.summary()
+        trials.append(
+            TrialResult(
+                seed=spec.seed,
+                operator=int(spec.operator),
+                condition=spec.condition,
+                time=out.goal_t if out.ended == "goal" else None,
+                collisions=s.collisions,
+                toppled=s.toppled,
+                peak_accel_ratio=s.peak_accel_ratio,
+                min_clearance=s.min_clearance if s.min_clearance is not None else float("nan"),
+            )
+        )
+    return StudyTable(course=course, trials=tuple(trials))
+
+
+if __name__ == "__main__":
+    args = sys.argv[1:]
+    name = args[0] if args and not args[0].isdigit() else "corridor"
+    seed_args = [int(a) for a in args if a.isdigit()] or [1, 2, 3]
+    print(study_pattern(Config(), seed_args, name).format(per_trial=True))
