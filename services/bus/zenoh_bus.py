@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import logging
+import queue
+import threading
+from collections.abc import Callable
 
 import zenoh
 
@@ -46,8 +49,17 @@ class _Publisher:
             log.debug("undeclare publisher %s: %s", self.key, exc)
 
 
+_Job = Callable[[], None] | None
+
+
 class ZenohBus:
-    """A Zenoh session behind the Bus interface."""
+    """A Zenoh session behind the Bus interface.
+
+    Every callback of the session runs on one dispatcher thread, in the order the samples
+    arrived: zenoh-python would otherwise run each subscriber's callback on its own thread,
+    and a message could be handled before one that arrived earlier on another key (lockstep
+    relies on that order). Callbacks must therefore not wait for another message.
+    """
 
     def __init__(self, settings: BusSettings) -> None:
         self.settings = settings
@@ -57,6 +69,30 @@ class ZenohBus:
             where = ", ".join(settings.connect) or "(no endpoint)"
             raise BusError(f"cannot open a Zenoh session to {where}: {exc}") from exc
         self._closed = False
+        self._jobs: queue.SimpleQueue[_Job] = queue.SimpleQueue()
+        self._dispatcher = threading.Thread(
+            target=self._dispatch, name="zenoh-dispatch", daemon=True
+        )
+        self._dispatcher.start()
+
+    def _dispatch(self) -> None:
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            try:
+                job()
+            except Exception:  # a callback's bug must not stop the dispatcher
+                log.exception("bus callback failed")
+
+    def _direct(self, fn: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback[zenoh.Sample]:
+        """A zenoh callback that only queues `fn(sample)` for the dispatcher, in order."""
+        jobs = self._jobs
+
+        def enqueue(sample: zenoh.Sample) -> None:
+            jobs.put(lambda: fn(sample))
+
+        return zenoh.handlers.Callback(enqueue, indirect=False)
 
     def publisher(self, key: str, *, express: bool = False) -> _Publisher:
         return _Publisher(self.session, key, express)
@@ -68,10 +104,10 @@ class ZenohBus:
         def on_sample(sample: zenoh.Sample) -> None:
             try:
                 callback(str(sample.key_expr), sample.payload.to_bytes())
-            except Exception:  # a callback's bug must not kill Zenoh's thread silently
+            except Exception:  # a callback's bug must not stop the dispatcher
                 log.exception("subscriber callback on %s failed", sample.key_expr)
 
-        return _Handle(self.session.declare_subscriber(key_expr, on_sample))
+        return _Handle(self.session.declare_subscriber(key_expr, self._direct(on_sample)))
 
     def token(self, key: str) -> _Handle:
         return _Handle(self.session.liveliness().declare_token(key))
@@ -83,10 +119,15 @@ class ZenohBus:
             except Exception:
                 log.exception("liveliness callback on %s failed", sample.key_expr)
 
-        sub = self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
+        sub = self.session.liveliness().declare_subscriber(
+            key_expr, self._direct(on_sample), history=True
+        )
         return _Handle(sub)
 
     def close(self) -> None:
         if not self._closed:
             self._closed = True
             self.session.close()
+            self._jobs.put(None)
+            if threading.current_thread() is not self._dispatcher:
+                self._dispatcher.join(timeout=5.0)

@@ -31,7 +31,7 @@ from schemas.messages import (
     StickInput,
 )
 from services.controller.stack import ControllerBatch, ControlStep
-from services.runner import Node, StopFlag, TopicPublisher, sleep_until
+from services.runner import Node, StopFlag, TopicPublisher
 
 
 class ControllerSettings(BaseModel):
@@ -56,6 +56,7 @@ class _Robot:
     stick: StickInput | None = None
     stick_at: float = -1e9  # monotonic receive time of `stick`
     encoders: EncoderReading | None = None
+    fresh: bool = False  # a reading not yet used by a control step
     ir: IrScan | None = None
     estop: bool = False
     active: bool = True
@@ -76,7 +77,8 @@ class ControllerService:
         self._new_encoders = threading.Event()
         self.batch: ControllerBatch | None = None
         self._lockstep = False
-        self._last_t = -1.0
+        self._last_step_at = 0.0
+        self.deadline_misses = 0  # real time: control periods more than 2 dt apart
         self.ticks = 0
         self._error: BaseException | None = None
         self._failed = threading.Event()
@@ -111,28 +113,31 @@ class ControllerService:
                 r.stick, r.stick_at = msg, time.monotonic()
 
     def _on_encoders(self, robot: str, msg: EncoderReading) -> None:
+        # A control period is the arrival of a new reading from every active robot (the
+        # simulator or driver sends them together every period), in real time as in lockstep:
+        # the servo then always sees one reading per step, never two or none.
         with self._lock:
-            self._robots[robot].encoders = msg
-            # Lockstep: the tick is the arrival of every active robot's encoders for t.
-            due = (
-                self._lockstep
-                and msg.t > self._last_t
-                and all(
-                    r.encoders is not None and r.encoders.t >= msg.t - 1e-9
-                    for r in self._robots.values()
-                    if r.active
-                )
-            )
+            r0 = self._robots[robot]
+            r0.encoders, r0.fresh = msg, True
+            active = [r for r in self._robots.values() if r.active]
+            due = bool(active) and all(r.fresh for r in active)
             if due:
-                self._last_t = msg.t
+                for r in active:
+                    r.fresh = False
         self._new_encoders.set()
-        if due:
-            try:
-                self.control(msg.t, round(msg.t / self.dt))
-                self.ticks += 1
-            except BaseException as exc:
-                self._error = exc
-                self._failed.set()
+        if not due:
+            return
+        try:
+            now = time.monotonic()
+            if self._last_step_at and now - self._last_step_at > 2 * self.dt and not self._lockstep:
+                self.deadline_misses += 1
+            self._last_step_at = now
+            k = round(msg.t / self.dt) if self._lockstep else self.ticks
+            self.control(msg.t, k)
+            self.ticks += 1
+        except BaseException as exc:
+            self._error = exc
+            self._failed.set()
 
     def _on_ir(self, robot: str, msg: IrScan) -> None:
         if len(msg.ranges) != self._n_ir:
@@ -261,29 +266,10 @@ class ControllerService:
 
     # --- loops -------------------------------------------------------------------------
     def run(self, node: Node, stop: StopFlag) -> None:
-        if self._lockstep:
-            self._run_lockstep(node, stop)
-        else:
-            self._run_realtime(node, stop)
-
-    def _run_realtime(self, node: Node, stop: StopFlag) -> None:
-        k = 0
-        deadline = time.monotonic()
-        while not stop:
-            deadline += self.dt
-            late = time.monotonic() - deadline
-            if late > self.dt:
-                node.counters.deadline_misses += 1
-                deadline = time.monotonic()
-            sleep_until(deadline)
-            self.control(node.now(), k)
-            node.counters.ticks += 1
-            k += 1
-
-    def _run_lockstep(self, node: Node, stop: StopFlag) -> None:
         # The work happens in the encoders callback; here we only wait for stop or failure.
         while not stop and not self._failed.wait(0.1):
             pass
         node.counters.ticks += self.ticks
+        node.counters.deadline_misses += self.deadline_misses
         if self._error is not None:
             raise self._error

@@ -189,10 +189,20 @@ class SimulatorService:
         return torque, brake
 
     def _publish(self, k: int, t: float) -> None:
-        """Tick k's sensor messages: encoders always, IR when due, truth every few ticks."""
+        """Tick k's sensor messages: IR when due, truth every few ticks (and a trial's end),
+        then encoders, whose arrival is the controller's tick: what it needs comes first."""
         assert self.batch is not None
         b = self.batch
         robots = list(self._robots.values())
+        if b.ir_due():
+            scan = b.ir()
+            angles = [float(a) for a in b.ir_params.angles]
+            for i, r in enumerate(robots):
+                if r.active:
+                    ranges = [None if np.isnan(v) else float(v) for v in scan[i]]
+                    r.ir.put(IrScan(seq=r.ir.next_seq(), t=t, ranges=ranges, angles=angles))
+        if k % self.truth_every == 0:
+            self._publish_truth(b.truth(), t)
         counts = b.encoders()
         for i, r in enumerate(robots):
             if r.active:
@@ -204,15 +214,6 @@ class SimulatorService:
                         count_r=int(counts[i, 1]),
                     )
                 )
-        if b.ir_due():
-            scan = b.ir()
-            angles = [float(a) for a in b.ir_params.angles]
-            for i, r in enumerate(robots):
-                if r.active:
-                    ranges = [None if np.isnan(v) else float(v) for v in scan[i]]
-                    r.ir.put(IrScan(seq=r.ir.next_seq(), t=t, ranges=ranges, angles=angles))
-        if k % self.truth_every == 0:
-            self._publish_truth(b.truth(), t)
 
     def _publish_truth(self, rows: TruthRows, t: float) -> None:
         assert self.batch is not None

@@ -33,7 +33,6 @@ class StickSettings(BaseModel):
     source: str = "operator:1"  # operator[:N] | script:FILE | keyboard | gamepad[:DEVICE] | run
     course: str = "corridor"  # what a synthetic operator drives, unless a run start says
     seed: int = 0
-    truth_wait: float = 5.0  # lockstep: s to wait for the tick's truth before failing
 
 
 def open_source(spec: str) -> StickSource:
@@ -117,6 +116,7 @@ class StickService:
         self._sources: dict[str, StickSource] = {}
         self._operators: Operators | None = None
         self._dirty = True
+        self._last_t = 0.0  # lockstep: the last tick's time, to stamp the final release
         self.follower: LockstepFollower | None = None
         self.period_ticks = max(1, round(cfg.timing.stick_period / cfg.timing.control_period))
 
@@ -171,6 +171,8 @@ class StickService:
         rows: list[tuple[int, int, list[int]]] = []
         course: Course | None = None
         for i, r in enumerate(self._robots.values()):
+            if r.spec == "run":
+                continue  # released until its run start names its operator
             n = operator_number(r.spec)
             spec = self._specs.get(r.name)
             if n is None:
@@ -238,7 +240,7 @@ class StickService:
             else:
                 self._run_realtime(node, stop)
         finally:
-            self.release_all(node.now())
+            self.release_all(self._last_t if self.follower is not None else node.now())
             for src in self._sources.values():
                 src.close()
 
@@ -254,27 +256,25 @@ class StickService:
             self.publish(node.now())
             node.counters.ticks += 1
 
-    def _wait_truth(self, t: float) -> None:
-        """Lockstep: the operators must see the tick's truth (it precedes the clock)."""
-        deadline = time.monotonic() + self.s.truth_wait
-        while True:
-            with self._lock:
-                late = [
-                    r.name
-                    for r in self._robots.values()
-                    if r.active
-                    and operator_number(r.spec) is not None
-                    and (r.truth is None or r.truth.t < t - 1e-9)
-                ]
-            if not late:
-                return
-            if time.monotonic() > deadline:
-                raise LockstepError(f"stick: no truth for t = {t:.3f} s from {', '.join(late)}")
-            time.sleep(0.0002)
+    def _check_truth(self, t: float) -> None:
+        """Lockstep: the operators must see the tick's truth (it precedes the clock; the bus
+        delivers in order, so a missing one is an error, not something to wait for)."""
+        with self._lock:
+            late = [
+                r.name
+                for r in self._robots.values()
+                if r.active
+                and r.spec != "run"
+                and operator_number(r.spec) is not None
+                and (r.truth is None or r.truth.t < t - 1e-9)
+            ]
+        if late:
+            raise LockstepError(f"stick: no truth for t = {t:.3f} s from {', '.join(late)}")
 
     def _on_tick(self, tick: ClockTick) -> None:
         # In the bus thread: the tick's truth came before its clock on the same link.
-        self._wait_truth(tick.t)
+        self._check_truth(tick.t)
+        self._last_t = tick.t
         self.publish(tick.t)
 
     def _run_lockstep(self, node: Node, stop: StopFlag) -> None:

@@ -71,9 +71,9 @@ def test_half_width_is_the_narrowest_place() -> None:
 
 def test_shipped_courses() -> None:
     assert corridor_half_width(load_course("corridor")) == pytest.approx(0.35)
-    # 0.55 m beside each box, crossed on a slant by the weaving centreline.
+    # 0.66 m beside each box, crossed on a slant by the weaving centreline.
     d = corridor_half_width(load_course("obstacles"))
-    assert 0.275 <= d < 0.31
+    assert 0.33 <= d < 0.36
     for name in ("corridor", "obstacles"):
         assert check_eq15(Config(), load_course(name)).ok
 
