@@ -342,11 +342,15 @@ def render(study: Study, fmt: Format) -> str:
 
 
 def collect_logs(paths: Iterable[Path]) -> list[Path]:
-    """The files named, and every `*.mcap` directly inside each directory named, in order."""
+    """The files named, and every trial log directly inside each directory named, in order.
+
+    In a directory, the recorder's files of messages outside any trial (`rec-*.mcap`) are
+    not trials and are left out; name one explicitly to have it read.
+    """
     out: list[Path] = []
     for p in paths:
         if p.is_dir():
-            found = sorted(p.glob("*.mcap"))
+            found = sorted(f for f in p.glob("*.mcap") if not f.name.startswith("rec-"))
             if not found:
                 raise LogError(str(p), "no .mcap files in this directory")
             out += found

@@ -1,0 +1,73 @@
+"""`mrc experiment` end to end: router, recorder, safety monitor and a round of services as
+processes, one MCAP per trial, Table 2 printed; the logs alone give the same trials again."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from schemas.config import Config
+from services.inprocess import run_inprocess
+from services.trial import TrialSpec
+from tests.support.procs import MRC
+from tests.support.trials import write_course
+
+pytestmark = pytest.mark.slow
+
+
+def test_experiment_runs_trials_and_the_report_reads_them_back(tmp_path: Path) -> None:
+    course = write_course(tmp_path)
+    out = tmp_path / "study"
+    done = subprocess.run(
+        [
+            *(MRC, "experiment", "--course", str(course), "--operators", "2,7"),
+            *("--conditions", "a1,a3", "--seed", "3", "--out", str(out)),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "Table 2" in done.stdout
+    # Messages outside any trial (a service's last words after `end`) go to rec-*.mcap.
+    logs = sorted(p for p in out.glob("*.mcap") if not p.name.startswith("rec-"))
+    assert [p.name for p in logs] == [
+        "op02-a1-s3.mcap",
+        "op02-a3-s3.mcap",
+        "op07-a1-s3.mcap",
+        "op07-a3-s3.mcap",
+    ]
+    assert (out / "fig10.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    report = subprocess.run(
+        [MRC, "report", str(out), "--format", "json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    trials = {t["file"].rsplit("/", 1)[-1]: t for t in json.loads(report.stdout)["trials"]}
+    assert set(trials) == {p.name for p in logs}
+
+    # The same trials in-process (no bus): the logs must tell the same story.
+    text = course.read_text(encoding="utf-8")
+    for name, t in trials.items():
+        op, cond = t["operator"], t["condition"]
+        spec = TrialSpec(
+            run_id=name.removesuffix(".mcap"),
+            robot="x",
+            operator=str(op),
+            condition=cond,
+            course_name=course.stem,
+            course_text=text,
+            seed=3,
+        )
+        (outcome,) = run_inprocess(Config(), [spec])
+        if outcome.ended == "goal":
+            assert t["control_time"] == pytest.approx(outcome.goal_t, abs=1e-9), name
+        else:
+            assert t["control_time"] is None, name
