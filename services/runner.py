@@ -287,13 +287,15 @@ def run_loop(
 
 
 def sleep_until(deadline: float) -> None:
-    # Sleep coarsely, then spin the last ~0.3 ms: time.sleep overshoots by 50-100 µs.
+    # Sleep to ~80 µs short of the deadline (time.sleep overshoots by 50-100 µs), then spin
+    # the rest. Spinning longer would burn up to half a core per 1 kHz loop, which on a small
+    # machine starves the router and the other services more than it steadies the period.
     while True:
         remaining = deadline - time.monotonic()
         if remaining <= 0:
             return
-        if remaining > 0.0005:
-            time.sleep(remaining - 0.0003)
+        if remaining > 0.0001:
+            time.sleep(remaining - 0.00008)
 
 
 def run_service(
