@@ -21,7 +21,10 @@ class BusSettings(BaseModel):
     endpoints; multicast scouting is off unless asked for, so a test or a study never joins a
     stranger's network by accident; user / password: credentials checked by the router;
     tls_*: certificate files for `tls/` endpoints (mTLS when a certificate and key are given);
-    lease: transport lease in s, bounding how late a hung peer is noticed.
+    lease: transport lease in s, bounding how late a hung peer is noticed;
+    open_timeout: s a client keeps trying to reach its router when it starts, then fails;
+    reconnect_min / reconnect_max: s between a client's attempts to reach its router again
+    once it has lost it (growing from min to max); a client never gives up reconnecting.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -37,6 +40,8 @@ class BusSettings(BaseModel):
     tls_key: Path | None = None
     lease: float = Field(default=1.0, gt=0.0)
     open_timeout: float = Field(default=10.0, gt=0.0)
+    reconnect_min: float = Field(default=0.1, gt=0.0)
+    reconnect_max: float = Field(default=0.5, gt=0.0)
     config_file: Path | None = None
 
 
@@ -56,8 +61,17 @@ def zenoh_config(s: BusSettings) -> zenoh.Config:
     if s.listen or s.mode == "router":
         items["listen/endpoints"] = list(s.listen)
     if s.mode == "client":
-        # Give a router that is still starting a moment, then fail with a clear error.
+        # Give a router that is still starting a moment, then fail with a clear error
+        # (exit_on_failure only governs opening). Once open, Zenoh reconnects a client whose
+        # router went away by itself, with this retry period: its default (1 s doubling to
+        # 4 s) would leave a restarted router's services apart for up to 4 s.
         items["connect/timeout_ms"] = int(s.open_timeout * 1000)
+        items["connect/exit_on_failure"] = True
+        items["connect/retry"] = {
+            "period_init_ms": int(s.reconnect_min * 1000),
+            "period_max_ms": int(max(s.reconnect_max, s.reconnect_min) * 1000),
+            "period_increase_factor": 1.5,
+        }
     if s.user is not None:
         items["transport/auth/usrpwd/user"] = s.user
         items["transport/auth/usrpwd/password"] = s.password or ""

@@ -30,23 +30,35 @@ class _Handle:
 
 
 class _Publisher:
+    """A declared publisher. Puts (often from the dispatcher thread) and the undeclare (from
+    the thread that closes the node) are serialised: zenoh-python refuses to undeclare a
+    publisher that another thread is putting on ('Already borrowed', which aborted a
+    service that was stopped while busy). A put after close is dropped."""
+
     def __init__(self, session: zenoh.Session, key: str, express: bool) -> None:
         self.key = key
+        self._lock = threading.Lock()
         # BLOCK: a robot's messages are not dropped silently when a queue fills.
-        self._pub = session.declare_publisher(
+        self._pub: zenoh.Publisher | None = session.declare_publisher(
             key,
             congestion_control=zenoh.CongestionControl.BLOCK,
             express=express,
         )
 
     def put(self, payload: bytes) -> None:
-        self._pub.put(payload)
+        with self._lock:
+            if self._pub is not None:
+                self._pub.put(payload)
 
     def close(self) -> None:
-        try:
-            self._pub.undeclare()
-        except zenoh.ZError as exc:
-            log.debug("undeclare publisher %s: %s", self.key, exc)
+        with self._lock:
+            pub, self._pub = self._pub, None
+            if pub is None:
+                return
+            try:
+                pub.undeclare()
+            except zenoh.ZError as exc:
+                log.debug("undeclare publisher %s: %s", self.key, exc)
 
 
 _Job = Callable[[], None] | None
@@ -78,8 +90,8 @@ class ZenohBus:
     def _dispatch(self) -> None:
         while True:
             job = self._jobs.get()
-            if job is None:
-                return
+            if job is None or self._closed:
+                return  # closing: what is still queued is dropped, as the session's would be
             try:
                 job()
             except Exception:  # a callback's bug must not stop the dispatcher
@@ -127,7 +139,9 @@ class ZenohBus:
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            self.session.close()
+            # Let the dispatcher finish the callback it is in before the session goes: a
+            # callback putting on a closing session is the same race as on a publisher.
             self._jobs.put(None)
             if threading.current_thread() is not self._dispatcher:
                 self._dispatcher.join(timeout=5.0)
+            self.session.close()

@@ -2,12 +2,21 @@
 
 The controller node and the in-process runner both call `ControllerBatch.step`, so the two
 compute the same torques from the same inputs.
+
+A fresh batch may take over robots that are already moving (a restarted controller). The
+servo and odometry only record a robot's counts on its first step; on its second, if the
+wheels turned in between, the reference model starts from the speeds those two readings
+measure (RefState.from_measured) and the servo's speed estimate from the same wheel speeds,
+so the first torques continue the motion instead of braking it toward a reference at rest.
+A robot at rest is left alone: its trial is the same as with a reference started at zero.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -27,6 +36,7 @@ from services.controller.servo import ServoParams, ServoState, servo_step
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
+S = TypeVar("S", RefState, ServoState, OdomState)
 
 
 @dataclass(frozen=True)
@@ -34,6 +44,16 @@ class ControlStep:
     torque: FloatArray  # (B, 2) N m
     ref: RefOutput
     odom: OdomState
+
+
+def _rows(mask: BoolArray, new: S, old: S) -> S:
+    """`new` for the robots in `mask`, `old` for the rest (every field has the batch axis)."""
+    out = {}
+    for f in dataclasses.fields(new):
+        a, b = getattr(new, f.name), getattr(old, f.name)
+        m = mask.reshape((-1,) + (1,) * (np.ndim(a) - 1))
+        out[f.name] = np.where(m, a, b)
+    return dataclasses.replace(new, **out)
 
 
 class ControllerBatch:
@@ -54,16 +74,9 @@ class ControllerBatch:
         self.servo = ServoState.zeros(self.b)
         start = np.zeros((self.b, 3)) if poses is None else np.asarray(poses, dtype=np.float64)
         start = start.reshape(self.b, 3)
-        odom = OdomState.start(self.b)
-        self.odom = OdomState(
-            x=start[:, 0].copy(),
-            y=start[:, 1].copy(),
-            phi=start[:, 2].copy(),
-            v=odom.v,
-            omega=odom.omega,
-            last_counts=odom.last_counts,
-            initialised=odom.initialised,
-        )
+        self.odom = OdomState.start(self.b, start[:, 0], start[:, 1], start[:, 2])
+        # Steps each robot has had with real counts (capped at 2: only the first two matter).
+        self.readings = np.zeros(self.b, dtype=np.int64)
 
     def step(
         self,
@@ -72,17 +85,56 @@ class ControllerBatch:
         counts: IntArray,
         dt: float,
         estop: BoolArray | None = None,
+        valid: BoolArray | None = None,
     ) -> ControlStep:
-        """sticks (B, 2) in [-1, 1]; ranges (B, 4m) m, NaN = nothing; counts (B, 2)."""
+        """sticks (B, 2) in [-1, 1]; ranges (B, 4m) m, NaN = nothing; counts (B, 2).
+
+        valid (B,): robots whose counts are a real reading (default all). The others are not
+        stepped at all: their state is kept and their torque is 0, so placeholder counts of a
+        robot whose encoders have not come yet are never taken for its wheels' position.
+        """
         sticks = np.asarray(sticks, dtype=np.float64)
+        counts = np.asarray(counts, dtype=np.int64)
+        ok = None if valid is None else np.asarray(valid, dtype=np.bool_).reshape(self.b)
         modes = self.modes
         if estop is not None and estop.any():
             # An e-stop lets go of the sticks and brakes within v̇max whatever the condition.
             sticks = np.where(estop[:, None], 0.0, sticks)
             modes = Modes(modes.avoidance, modes.tumble | estop, modes.governor)
-        self.ref, out = reference_step(
-            self.ref_params, modes, self.ref, sticks[:, 0], sticks[:, 1], ranges, dt
+        odom = odom_step(self.odom_params, self.odom, counts, dt)
+        ref, servo = self.ref, self.servo
+        second = self.readings == 1
+        if ok is not None:
+            second &= ok
+        if second.any():
+            ref, servo = self._take_over(second, counts, odom, dt)
+        ref, out = reference_step(
+            self.ref_params, modes, ref, sticks[:, 0], sticks[:, 1], ranges, dt
         )
-        self.servo, torque = servo_step(self.servo_params, self.servo, out, counts, dt)
-        self.odom = odom_step(self.odom_params, self.odom, counts, dt)
+        servo, torque = servo_step(self.servo_params, servo, out, counts, dt)
+        if ok is None or ok.all():
+            self.ref, self.servo, self.odom = ref, servo, odom
+            self.readings = np.minimum(self.readings + 1, 2)
+        else:
+            self.ref = _rows(ok, ref, self.ref)
+            self.servo = _rows(ok, servo, self.servo)
+            self.odom = _rows(ok, odom, self.odom)
+            self.readings = np.where(ok, np.minimum(self.readings + 1, 2), self.readings)
+            torque = np.where(ok[:, None], torque, 0.0)
         return ControlStep(torque=torque, ref=out, odom=self.odom)
+
+    def _take_over(
+        self, second: BoolArray, counts: IntArray, odom: OdomState, dt: float
+    ) -> tuple[RefState, ServoState]:
+        """Reference and servo states for robots at their second reading: robots whose wheels
+        turned since the first start from the measured speeds (the odometry's v, ω and the
+        servo's wheel speeds, from the same two readings)."""
+        moved = counts - self.servo.last_counts
+        take = second & (moved != 0).any(axis=1)
+        if not take.any() or not dt > 0.0:
+            return self.ref, self.servo
+        measured = RefState.from_measured(odom.v, odom.omega)
+        ref = _rows(take, measured, self.ref)
+        wheel = moved.astype(np.float64) / (self.servo_params.counts_per_rad * dt)
+        speed = np.where(take[:, None], wheel, self.servo.speed)
+        return ref, dataclasses.replace(self.servo, speed=speed)
