@@ -48,10 +48,18 @@ class MotorCommand(Message):
 
 
 class EncoderReading(Message):
-    """Accumulated quadrature counts of the left and right wheel encoders (counts, signed)."""
+    """Accumulated quadrature counts of the left and right wheel encoders (counts, signed).
+
+    torque_l, torque_r: the torque (N·m at the wheel) the driver applied over the period
+    that ended at these counts, after its limits, watchdog brake or e-stop — what the servo's
+    observer must assume, since a command may have arrived late or been overridden. Null
+    when the driver cannot tell.
+    """
 
     count_l: int
     count_r: int
+    torque_l: Finite | None = None
+    torque_r: Finite | None = None
 
 
 class IrScan(Message):

@@ -77,7 +77,6 @@ class ControllerService:
         self._new_encoders = threading.Event()
         self.batch: ControllerBatch | None = None
         self._lockstep = False
-        self._last_step_at = 0.0
         self.deadline_misses = 0  # real time: control periods more than 2 dt apart
         self.ticks = 0
         self._error: BaseException | None = None
@@ -112,28 +111,35 @@ class ControllerService:
             else:
                 r.stick, r.stick_at = msg, time.monotonic()
 
+    def _take_due(self) -> tuple[float, int] | None:
+        """Stamp and seq of a complete set of new readings (every active robot's), else None."""
+        active = [r for r in self._robots.values() if r.active]
+        if not active or not all(r.fresh for r in active):
+            return None
+        for r in active:
+            r.fresh = False
+        first = active[0].encoders
+        assert first is not None
+        return max(r.encoders.t for r in active if r.encoders is not None), first.seq
+
     def _on_encoders(self, robot: str, msg: EncoderReading) -> None:
-        # A control period is the arrival of a new reading from every active robot (the
-        # simulator or driver sends them together every period), in real time as in lockstep:
-        # the servo then always sees one reading per step, never two or none.
+        # A control period is a new reading from every active robot (the simulator or driver
+        # sends them together every period). Lockstep: step here, in the bus thread, once per
+        # reading. Real time: the control thread takes only the newest set, so a backlog never
+        # builds up between the encoders and the motors (a late command is worse than a
+        # skipped period: the servo's loop would see tens of ms of delay).
         with self._lock:
             r0 = self._robots[robot]
             r0.encoders, r0.fresh = msg, True
-            active = [r for r in self._robots.values() if r.active]
-            due = bool(active) and all(r.fresh for r in active)
-            if due:
-                for r in active:
-                    r.fresh = False
-        self._new_encoders.set()
-        if not due:
+            due = self._take_due() if self._lockstep else None
+        if not self._lockstep:
+            self._new_encoders.set()
             return
+        if due is None:
+            return
+        t = due[0]
         try:
-            now = time.monotonic()
-            if self._last_step_at and now - self._last_step_at > 2 * self.dt and not self._lockstep:
-                self.deadline_misses += 1
-            self._last_step_at = now
-            k = round(msg.t / self.dt) if self._lockstep else self.ticks
-            self.control(msg.t, k)
+            self.control(t, round(t / self.dt), self.dt)
             self.ticks += 1
         except BaseException as exc:
             self._error = exc
@@ -171,13 +177,14 @@ class ControllerService:
     # --- one control period --------------------------------------------------------------
     def _inputs(
         self, t: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[bool]]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[bool]]:
         robots = list(self._robots.values())
         b = len(robots)
         sticks = np.zeros((b, 2))
         ranges = np.full((b, self._n_ir), np.nan)
         counts = np.zeros((b, 2), dtype=np.int64)
         estop = np.zeros(b, dtype=np.bool_)
+        applied = np.full((b, 2), np.nan)
         have = []
         timeout = self.cfg.timing.stick_timeout
         now = time.monotonic()
@@ -195,20 +202,47 @@ class ControllerService:
                 ranges[i] = [np.nan if v is None else v for v in r.ir.ranges]
             if r.encoders is not None:
                 counts[i] = (r.encoders.count_l, r.encoders.count_r)
+                e = r.encoders
+                if e.torque_l is not None and e.torque_r is not None:
+                    applied[i] = (e.torque_l, e.torque_r)
             estop[i] = r.estop
             have.append(r.encoders is not None and r.active)
-        return sticks, ranges, counts, estop, have
+        return sticks, ranges, counts, estop, applied, have
 
-    def control(self, t: float, k: int) -> None:
+    def control(self, t: float, k: int, dt: float) -> None:
         with self._lock:
             if self._dirty or self.batch is None:
                 conds = [r.condition for r in self._robots.values()]
                 poses = [self._poses.get(r, (0.0, 0.0, 0.0)) for r in self._robots]
                 self.batch = ControllerBatch(self.cfg, conds, poses)
                 self._dirty = False
-            sticks, ranges, counts, estop, have = self._inputs(t)
-        step = self.batch.step(sticks, ranges, counts, self.dt, estop)
+            sticks, ranges, counts, estop, applied, have = self._inputs(t)
+        step = self.batch.step(sticks, ranges, counts, dt, estop, applied=applied)
         self._publish(step, t, k, have, estop)
+
+    def _run_realtime(self, stop: StopFlag) -> None:
+        last_seq: int | None = None
+        while not stop:
+            if not self._new_encoders.wait(0.1):
+                continue
+            self._new_encoders.clear()
+            with self._lock:
+                due = self._take_due()
+            if due is None:
+                continue
+            t, seq = due
+            # Readings come one per period: the periods since the last set used are the seq
+            # difference (more than one when this loop fell behind: counted), bounded so that
+            # a long silence is not one giant step. Their stamps are wall-clock time, which a
+            # late driver does not advance evenly.
+            periods = 1 if last_seq is None else seq - last_seq
+            last_seq = seq
+            if periods <= 0:
+                continue  # the driver restarted (seq from 0): the next reading steps
+            if periods > 1:
+                self.deadline_misses += 1
+            self.control(t, self.ticks, min(periods, 5) * self.dt)
+            self.ticks += 1
 
     def _publish(
         self, step: ControlStep, t: float, k: int, have: list[bool], estop: np.ndarray
@@ -266,9 +300,12 @@ class ControllerService:
 
     # --- loops -------------------------------------------------------------------------
     def run(self, node: Node, stop: StopFlag) -> None:
-        # The work happens in the encoders callback; here we only wait for stop or failure.
-        while not stop and not self._failed.wait(0.1):
-            pass
+        if self._lockstep:
+            # The work happens in the encoders callback; here we only wait for stop or failure.
+            while not stop and not self._failed.wait(0.1):
+                pass
+        else:
+            self._run_realtime(stop)
         node.counters.ticks += self.ticks
         node.counters.deadline_misses += self.deadline_misses
         if self._error is not None:

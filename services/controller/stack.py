@@ -86,6 +86,7 @@ class ControllerBatch:
         dt: float,
         estop: BoolArray | None = None,
         valid: BoolArray | None = None,
+        applied: FloatArray | None = None,
     ) -> ControlStep:
         """sticks (B, 2) in [-1, 1]; ranges (B, 4m) m, NaN = nothing; counts (B, 2).
 
@@ -103,6 +104,12 @@ class ControllerBatch:
             modes = Modes(modes.avoidance, modes.tumble | estop, modes.governor)
         odom = odom_step(self.odom_params, self.odom, counts, dt)
         ref, servo = self.ref, self.servo
+        if applied is not None:
+            # The driver's report of the torque it really applied over the last period (NaN:
+            # no report) replaces the servo's own last command in its observer: a command that
+            # came late or was overridden by a brake must not be taken as having acted.
+            a = np.asarray(applied, dtype=np.float64).reshape(self.b, 2)
+            servo = dataclasses.replace(servo, torque=np.where(np.isfinite(a), a, servo.torque))
         second = self.readings == 1
         if ok is not None:
             second &= ok

@@ -26,6 +26,7 @@ from schemas.messages import (
 )
 from services.lockstep import LockstepError, LockstepMaster
 from services.runner import Node, StopFlag, TopicPublisher, sleep_until
+from services.simulator.plant import wheel_speeds
 from services.simulator.stack import SimulatorBatch, TruthRows
 from services.trial import TrialSpec
 
@@ -76,6 +77,7 @@ class SimulatorService:
         self._pending: dict[str, TrialSpec] = {}
         self._restart = threading.Event()
         self.batch: SimulatorBatch | None = None
+        self._applied: np.ndarray | None = None  # (B, 2) N m over the last period
         self.master: LockstepMaster | None = None
 
     # --- setup -------------------------------------------------------------------------
@@ -166,8 +168,20 @@ class SimulatorService:
         if any(s.course_text != specs[0].course_text for s in specs):
             raise LockstepError("one simulator serves one course: its robots' runs differ")
         self.batch = SimulatorBatch(self.cfg, course, [s.seed_for("ir") for s in specs])
+        self._applied = None
         node.epoch = time.monotonic()
         return True
+
+    def _physics(self, torque: np.ndarray, brake: np.ndarray) -> None:
+        """One control period of physics; remember what the motors really applied."""
+        assert self.batch is not None
+        b = self.batch
+        lim = b.plant.torque_limit
+        wheels = wheel_speeds(b.plant, b.state.v, b.state.omega)
+        commanded = np.clip(np.nan_to_num(torque, nan=0.0, posinf=0.0, neginf=0.0), -lim, lim)
+        braking = -b.plant.brake_torque * np.sign(wheels)
+        self._applied = np.where(brake[:, None], braking, commanded)
+        b.physics(torque, brake, self.dt)
 
     def _commands(self, t: float, wall: float) -> tuple[np.ndarray, np.ndarray]:
         """Torques (B, 2) and brakes (B,) from the latest motor commands."""
@@ -204,6 +218,7 @@ class SimulatorService:
         if k % self.truth_every == 0:
             self._publish_truth(b.truth(), t)
         counts = b.encoders()
+        applied = self._applied if self._applied is not None else np.zeros((len(robots), 2))
         for i, r in enumerate(robots):
             if r.active:
                 r.encoders.put(
@@ -212,6 +227,8 @@ class SimulatorService:
                         t=t,
                         count_l=int(counts[i, 0]),
                         count_r=int(counts[i, 1]),
+                        torque_l=float(applied[i, 0]),
+                        torque_r=float(applied[i, 1]),
                     )
                 )
 
@@ -295,8 +312,7 @@ class SimulatorService:
             t = k * self.dt
             if k > 0:
                 torque, brake = self._commands(t, 0.0)
-                assert self.batch is not None
-                self.batch.physics(torque, brake, self.dt)
+                self._physics(torque, brake)
             self._publish(k, t)
             node.counters.ticks += 1
             if self.s.exit_when_done and self.all_ended():
@@ -324,8 +340,7 @@ class SimulatorService:
                 deadline = time.monotonic()
             if k > 0:
                 torque, brake = self._commands(node.now(), time.monotonic())
-                assert self.batch is not None
-                self.batch.physics(torque, brake, self.dt)
+                self._physics(torque, brake)
             self._publish(k, node.now())
             node.counters.ticks += 1
             k += 1
