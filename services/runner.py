@@ -6,7 +6,7 @@ import logging
 import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from types import FrameType
 from typing import Generic, Literal, Protocol, TypeVar
@@ -177,19 +177,24 @@ class Node:
         name: str,
         model: type[M],
         on_message: Callable[[str, M], None],
-        robots: Callable[[str], bool] | None = None,
+        robots: Callable[[str], bool] | Collection[str] | None = None,
     ) -> Handle:
-        """Subscribe to topic `name` of every robot; `on_message(robot, msg)` in the bus thread.
+        """Subscribe to topic `name` of several robots; `on_message(robot, msg)` in the bus
+        thread. For services that serve several robots at once.
 
-        For services that serve several robots at once. `robots` filters by robot id.
+        `robots`: a collection of robot ids (one key each, so other robots' traffic is
+        filtered by Zenoh and never reaches Python), a predicate over robot ids applied to
+        every robot's messages, or None for every robot.
         """
         t = topic(name)
         if t.model is not model and not issubclass(model, t.model):
             raise TypeError(f"topic '{name}' carries {t.model.__name__}, not {model.__name__}")
 
+        accept = robots if callable(robots) else None
+
         def on_payload(key: str, payload: bytes) -> None:
             robot = key.split("/", 2)[1]
-            if robots is not None and not robots(robot):
+            if accept is not None and not accept(robot):
                 return
             try:
                 msg = decode_as(model, payload, key)
@@ -200,9 +205,13 @@ class Node:
             on_message(robot, msg)
             self._wake.set()
 
-        handle = self.bus.subscribe(t.wildcard("*"), on_payload)
-        self._handles.append(handle)
-        return handle
+        if robots is None or callable(robots):
+            handle = self.bus.subscribe(t.wildcard("*"), on_payload)
+            self._handles.append(handle)
+            return handle
+        handles = [self.bus.subscribe(t.wildcard(r), on_payload) for r in robots]
+        self._handles.extend(handles)
+        return _Handles(handles)
 
     def _reject(self, name: str, exc: DecodeError) -> None:
         n = self.counters.bump(self.counters.rejected, name)
@@ -225,6 +234,17 @@ class Node:
         for h in reversed(self._handles):
             h.close()
         self._handles.clear()
+
+
+class _Handles:
+    """Several declarations closed as one."""
+
+    def __init__(self, handles: list[Handle]) -> None:
+        self._handles = handles
+
+    def close(self) -> None:
+        for h in self._handles:
+            h.close()
 
 
 class Service(Protocol):

@@ -93,7 +93,7 @@ class ControllerService:
                 condition=self.s.condition,
                 active=not self.s.await_runs,
             )
-        wanted = set(self.s.robots).__contains__
+        wanted = self.s.robots
         node.subscribe_robots("stick", StickInput, self._on_stick, wanted)
         node.subscribe_robots("encoders", EncoderReading, self._on_encoders, wanted)
         node.subscribe_robots("ir", IrScan, self._on_ir, wanted)

@@ -106,7 +106,7 @@ class SimulatorService:
                 run=node.publisher("run", robot=r),
                 active=not self.s.await_runs,
             )
-        wanted = set(self.s.robots).__contains__
+        wanted = self.s.robots
         node.subscribe_robots("motor", MotorCommand, self._on_motor, wanted)
         node.subscribe_robots("run", RunEvent, self._on_run, wanted)
         node.subscribe_robots("safety", SafetyEvent, self._on_safety, wanted)

@@ -135,7 +135,7 @@ class StickService:
                 label=self.s.source,
                 active=self.s.source != "run",
             )
-        wanted = set(self.s.robots).__contains__
+        wanted = self.s.robots
         node.subscribe_robots("truth", TruthState, self._on_truth, wanted)
         node.subscribe_robots("run", RunEvent, self._on_run, wanted)
         if self.s.lockstep:

@@ -98,10 +98,12 @@ def test_flood_on_one_topic_the_controller_keeps_its_period_the_recorder_its_gap
     )
     # The flood was one: at least 5x the robot's own encoder rate.
     assert achieved >= 5 * quiet["encoders"], achieved
-    # The controller kept its period: it answers every reading of its robot (it is driven by
-    # them) under the flood as before it, and the readings kept coming at their rate.
-    assert loaded["motor"] >= 0.95 * loaded["encoders"], loaded
-    assert loaded["motor"] >= 0.8 * quiet["motor"], (quiet, loaded)
+    # The controller kept its period under the flood: it steps on its robot's readings (the
+    # newest set, so when this busy machine makes it late it skips, never lags), and the
+    # flood of another robot's key is filtered before it reaches it, so its rate under the
+    # flood stays near its quiet rate. Absolute 1 kHz figures are `mrc bench loop`'s job.
+    assert loaded["encoders"] >= 0.9 * quiet["encoders"], (quiet, loaded)
+    assert loaded["motor"] >= 0.85 * quiet["motor"], (quiet, loaded)
     assert misses <= 0.3 * ticks, (misses, ticks)
     # The recorder lost nothing of the driving robot; of the flood, what it did not record
     # it counted (as gaps or drops).

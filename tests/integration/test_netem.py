@@ -72,15 +72,16 @@ def _at_the_wall(procs: dict[str, Proc], col: Collector) -> bool:
     return len(tr) > 100 and tr[-1].x > 0.8 and all(abs(m.v) < 0.005 for m in tr[-100:])
 
 
-def _no_contact(col: Collector, what: str) -> float:
-    """Closest approach to a wall (m); fails if the body ever touched one."""
+def _no_contact(col: Collector, what: str, upright: bool = True) -> float:
+    """Closest approach to a wall (m); fails if the body ever touched one (or, with
+    `upright`, if the object toppled: a3 promises that, a2 does not)."""
     tr = _truths(col)
     hit = next((m for m in tr if m.contact), None)
     assert hit is None, (
         f"{what} touched a wall at t = {hit.t:.2f} s, x = {hit.x:.3f} m (top speed "
         f"{max(m.v for m in tr):.2f} m/s, peak |a| {max(m.peak_accel for m in tr):.1f} m/s²)"
     )
-    assert not any(m.toppled for m in tr), f"{what}: the object toppled"
+    assert not (upright and any(m.toppled for m in tr)), f"{what}: the object toppled"
     return min(m.clearance if m.min_clearance is None else m.min_clearance for m in tr)
 
 
@@ -148,7 +149,7 @@ def test_impaired_stick_link_never_collides_and_a_dead_link_brings_the_robot_to_
             col.start()
             with _robot(topo, port, "n2", "a2", course, script) as procs:
                 wait_until(lambda: _at_the_wall(procs, col), 90.0, "n2 at rest at the wall", 0.1)
-                closest = _no_contact(col, "n2 (a2)")
+                closest = _no_contact(col, "n2 (a2)", upright=False)
                 report.append(f"a2 stopped {closest * 100:.1f} cm from the wall")
                 top = max(m.v for m in _truths(col))
                 assert top > STICK * cfg.reference.stick_force / cfg.reference.c_v, top
