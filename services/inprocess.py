@@ -11,6 +11,7 @@ compares them). Per tick k (t = k·dt):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -83,12 +84,14 @@ def run_inprocess(
     ranges = np.full((b, n_ir), np.nan)
     torque = np.zeros((b, 2))
     stick_now = np.zeros((b, 2))  # applied sticks
-    stick_t = np.full(b, -np.inf)  # stamp of the applied sticks
+    stick_t = -math.inf  # stamp of the applied sticks (the operators step together: one stamp)
+    released = np.zeros((b, 2))
     pending: tuple[float, np.ndarray] | None = None  # sticks published at the last stick tick
     brake = np.zeros(b, dtype=np.bool_)
     limit = course.time_limit
+    running = b  # robots whose trial goes on
     k = 0
-    while active.any():
+    while running:
         t = k * dt
         if k > 0:
             sim.physics(torque, brake, dt)
@@ -100,25 +103,28 @@ def run_inprocess(
             rows = sim.truth()
             if on_truth is not None:
                 on_truth(k, t, rows)
-            for i in np.flatnonzero(active):
+            xs, ys = rows.x.tolist(), rows.y.tolist()
+            for i in np.flatnonzero(active).tolist():
                 o = outcomes[i]
                 if keep_truth:
-                    o.truth.append({"t": t, "x": float(rows.x[i]), "y": float(rows.y[i])})
-                crossed = sim.goal_time(int(i), t, float(rows.x[i]), float(rows.y[i]))
+                    o.truth.append({"t": t, "x": xs[i], "y": ys[i]})
+                crossed = sim.goal_time(i, t, xs[i], ys[i])
                 if crossed is not None:
                     o.ended, o.end_t, o.goal_t = "goal", t, crossed
                     active[i] = False
+                    running -= 1
                 elif t >= limit - 1e-9:
                     o.ended, o.end_t = "timeout", t
                     active[i] = False
-        if not active.any():
+                    running -= 1
+        if not running:
             break
         # Controller: sticks stamped strictly before t apply, as in the lockstep node.
         if pending is not None and pending[0] < t - 1e-9:
-            stick_now, stick_t = pending[1], np.full(b, pending[0])
+            stick_now, stick_t = pending[1], pending[0]
             pending = None
-        fresh = (t - stick_t) <= timeout + 1e-9
-        sticks = np.where(fresh[:, None], stick_now, 0.0)
+        # Stale sticks (older than the stick timeout) are released, as in the node.
+        sticks = stick_now if (t - stick_t) <= timeout + 1e-9 else released
         step = ctrl.step(sticks, ranges, counts, dt)
         torque = step.torque
         if on_tick is not None:

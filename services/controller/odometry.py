@@ -17,6 +17,7 @@ from schemas.config import Config
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
+_EPS = float(np.finfo(np.float64).eps)
 
 
 @dataclass(frozen=True)
@@ -77,7 +78,7 @@ def odom_step(p: OdomParams, state: OdomState, counts: IntArray, dt: float) -> O
     travel = delta * (p.wheel_radius / p.counts_per_rad)  # (B, 2) wheel arc lengths, m
     ds = 0.5 * (travel[:, 0] + travel[:, 1])
     dphi = (travel[:, 1] - travel[:, 0]) / (2.0 * p.half_track)
-    chord = ds * np.sinc(dphi / (2.0 * np.pi))  # np.sinc(x) = sin(πx)/(πx)
+    chord = ds * _sinc(dphi / (2.0 * np.pi))  # sinc(x) = sin(πx)/(πx)
     mid = state.phi + 0.5 * dphi
     rate = 1.0 / dt if dt > 0.0 else 0.0
     return OdomState(
@@ -87,5 +88,14 @@ def odom_step(p: OdomParams, state: OdomState, counts: IntArray, dt: float) -> O
         v=np.where(ready, ds * rate, state.v),
         omega=np.where(ready, dphi * rate, state.omega),
         last_counts=counts.copy(),
-        initialised=np.ones_like(ready),
+        initialised=np.ones(ready.shape, dtype=np.bool_),
     )
+
+
+def _sinc(x: FloatArray) -> FloatArray:
+    """np.sinc's own formula (numpy 2: sin(y)/y, y = πx or eps at 0) without its wrapper."""
+    y = np.pi * x
+    y = np.where(y != 0.0, y, _EPS)
+    out: FloatArray = np.sin(y)
+    out /= y
+    return out

@@ -18,9 +18,14 @@ import numpy.typing as npt
 
 from schemas.config import Config
 from schemas.errors import ConfigError
+from services import fastnp as _umath
+from services.fastnp import count_nonzero as _count
 from services.layout import SensorLayout, sensor_layout
 
 FloatArray = npt.NDArray[np.float64]
+# np.clip's ufunc and np.count_nonzero's C function, without their Python wrappers (the
+# same numbers; a wrapper costs more than the work on a few dozen robots).
+_clip: np.ufunc = _umath.clip
 BoolArray = npt.NDArray[np.bool_]
 
 # a4 plans its stops at this fraction of v̇max so that the governor has the rest of the
@@ -96,6 +101,11 @@ class RefParams:
         reach = (self.body_radius + self.range_max) * self.sensor_cos - self.body_radius
         half = 2 * self.layout.m
         return float(reach[:half].max()), float(reach[half:].max())
+
+    @cached_property
+    def range_memo(self) -> _RangeMemo:
+        """The last IR scan's derived terms (see `_ranges`)."""
+        return _RangeMemo()
 
     @property
     def top_speed(self) -> float:
@@ -202,6 +212,67 @@ def governor_limit(p: RefParams, room: FloatArray) -> FloatArray:
     return out
 
 
+@dataclass(frozen=True)
+class _Ranges:
+    """What one IR scan gives the model whatever the motion: the clamped readings, their
+    n-th root sums per quarter, nearest per quarter and a4's shortfall per half."""
+
+    r: FloatArray  # (B, 4m) clamped, NaN = nothing
+    seen: BoolArray  # (B, 4m)
+    quarter_inv: FloatArray  # (B, 4)
+    quarter_min: FloatArray  # (B, 4)
+    short_front: FloatArray | None  # (B,) for the governor, computed when first needed
+    short_rear: FloatArray | None
+
+
+class _RangeMemo:
+    """The last scan's _Ranges: the IR holds a reading for many control periods, and the
+    derived terms are a pure function of it (keyed by its bytes, so equal scans only)."""
+
+    def __init__(self) -> None:
+        self.key: bytes | None = None
+        self.value: _Ranges | None = None
+
+
+def _ranges(p: RefParams, ranges: FloatArray) -> _Ranges:
+    r = np.asarray(ranges, dtype=np.float64)
+    key = r.tobytes() + repr(r.shape).encode()
+    memo = p.range_memo
+    if memo.key == key and memo.value is not None:
+        return memo.value
+    seen = np.isfinite(r)
+    r = np.where(seen, np.maximum(r, p.range_min), np.nan)
+    inv = np.where(seen, np.power(np.where(seen, r, 1.0), -1.0 / p.n), 0.0)
+    # Quarters [front-left, front-right, rear-left, rear-right] (the layout's order, m each).
+    b, m = r.shape[0], p.layout.m
+    out = _Ranges(
+        r=r,
+        seen=seen,
+        quarter_inv=inv.reshape(b, 4, m).sum(axis=2),
+        quarter_min=np.fmin.reduce(r.reshape(b, 4, m), axis=2),
+        short_front=None,
+        short_rear=None,
+    )
+    memo.key, memo.value = key, out
+    return out
+
+
+def _shortfall(p: RefParams, rg: _Ranges) -> tuple[FloatArray, FloatArray]:
+    """Per robot, the largest amount by which an active reading of the front (rear) half
+    falls short of range_max, projected on the travel direction (see `_governor`)."""
+    if rg.short_front is None or rg.short_rear is None:
+        r, seen = rg.r, rg.seen
+        half = 2 * p.layout.m
+        short = np.where(seen, p.range_max - np.minimum(np.where(seen, r, 0.0), p.range_max), 0.0)
+        short = short * p.sensor_cos
+        # Filled in once per scan (the memo keeps this object while the scan lasts).
+        object.__setattr__(rg, "short_front", short[:, :half].max(axis=1))
+        object.__setattr__(rg, "short_rear", short[:, half:].max(axis=1))
+    assert rg.short_front is not None
+    assert rg.short_rear is not None
+    return rg.short_front, rg.short_rear
+
+
 def reference_step(
     p: RefParams,
     modes: Modes,
@@ -216,13 +287,12 @@ def reference_step(
     stick_l, stick_r: (B,) deflections in [-1, 1]; ranges: (B, 4m) in the layout's order,
     NaN = nothing in range.
     """
-    lay = p.layout
     v = state.v
     w = state.omega
-    u_l = np.clip(_finite_or_zero(np.asarray(stick_l, dtype=np.float64)), -1.0, 1.0)
-    u_r = np.clip(_finite_or_zero(np.asarray(stick_r, dtype=np.float64)), -1.0, 1.0)
-    u_l = u_l * p.stick_force
-    u_r = u_r * p.stick_force
+    u_l = _clip(_finite_or_zero(np.asarray(stick_l, dtype=np.float64)), -1.0, 1.0)
+    u_r = _clip(_finite_or_zero(np.asarray(stick_r, dtype=np.float64)), -1.0, 1.0)
+    u_l *= p.stick_force
+    u_r *= p.stick_force
     u = u_l + u_r
 
     # Travel direction: sign of v; at rest the side the sticks push toward; no drive: none.
@@ -230,18 +300,12 @@ def reference_step(
     fwd = s > 0.0
     rev = s < 0.0
 
-    r = np.asarray(ranges, dtype=np.float64)
-    seen = np.isfinite(r)
-    r = np.where(seen, np.maximum(r, p.range_min), np.nan)
-    inv = np.where(seen, np.power(np.where(seen, r, 1.0), -1.0 / p.n), 0.0)
-
-    # Quarters [front-left, front-right, rear-left, rear-right] (the layout's order, m each),
-    # then the active half.
-    b = r.shape[0]
-    quarter_inv = inv.reshape(b, 4, lay.m).sum(axis=2)
-    quarter_min = np.fmin.reduce(r.reshape(b, 4, lay.m), axis=2)
-    inv_lr = _side(fwd[:, None], rev[:, None], quarter_inv[:, :2], quarter_inv[:, 2:], 0.0)
-    d_lr = _side(fwd[:, None], rev[:, None], quarter_min[:, :2], quarter_min[:, 2:], math.nan)
+    # The active half of the quarters.
+    rg = _ranges(p, ranges)
+    fwd2, rev2 = fwd[:, None], rev[:, None]
+    qi, qm = rg.quarter_inv, rg.quarter_min
+    inv_lr = _side(fwd2, rev2, qi[:, :2], qi[:, 2:], 0.0)
+    d_lr = _side(fwd2, rev2, qm[:, :2], qm[:, 2:], math.nan)
     inv_l, inv_r = inv_lr[:, 0], inv_lr[:, 1]
 
     avoid = modes.avoidance
@@ -249,17 +313,21 @@ def reference_step(
     steer = np.where(avoid, s * p.alpha * (inv_r - inv_l), 0.0)
     # Eq. (4) brake, a magnitude opposing travel.
     brake = np.where(avoid, p.beta * (inv_l + inv_r), 0.0)
-    gov = np.zeros_like(v)
-    if modes.governor.any():
-        gov = np.where(modes.governor & (s != 0.0), _governor(p, v, r, seen, fwd), 0.0)
+    if _count(modes.governor):
+        front, rear = _shortfall(p, rg)
+        force_gov = _governor(p, v, front, rear, fwd)
+        gov = np.where(modes.governor & (s != 0.0), force_gov, 0.0)
+    else:
+        gov = np.zeros_like(v)
 
     # At rest the brake and governor can at most cancel the drive toward the obstacle.
-    dis = brake + gov
     at_rest = v == 0.0
-    cap = np.where(at_rest, np.abs(u), np.inf)
-    scale = np.where(dis > cap, cap / np.where(dis > 0.0, dis, 1.0), 1.0)
-    brake = brake * scale
-    gov = gov * scale
+    if _count(at_rest):  # moving robots have cap = inf: scale 1
+        dis = brake + gov
+        cap = np.where(at_rest, np.abs(u), np.inf)
+        scale = np.where(dis > cap, cap / np.where(dis > 0.0, dis, 1.0), 1.0)
+        brake = brake * scale
+        gov = gov * scale
     forcing = u - s * (brake + gov)  # held over the step
 
     force = forcing - p.c_v * v  # F of Eq. (4), incl. −C_v v
@@ -271,15 +339,22 @@ def reference_step(
     w_inf = torque / p.c_phi
     w_new = w_inf + (w - w_inf) * math.exp(-p.c_phi * dt / p.inertia)
 
-    wheel_l = (v_new - p.half_track * w_new) / p.wheel_radius
-    wheel_r = (v_new + p.half_track * w_new) / p.wheel_radius
+    turn = p.half_track * w_new
+    wheel_l = v_new - turn
+    wheel_l /= p.wheel_radius
+    wheel_r = v_new + turn
+    wheel_r /= p.wheel_radius
+    v_dot = v_new - v
+    v_dot /= dt
+    omega_dot = w_new - w
+    omega_dot /= dt
     out = RefOutput(
         u_l=u_l,
         u_r=u_r,
         v=v_new,
         omega=w_new,
-        v_dot=(v_new - v) / dt,
-        omega_dot=(w_new - w) / dt,
+        v_dot=v_dot,
+        omega_dot=omega_dot,
         mass=mass,
         steer=steer,
         brake=brake,
@@ -293,23 +368,18 @@ def reference_step(
 
 
 def _governor(
-    p: RefParams, v: FloatArray, r: FloatArray, seen: BoolArray, fwd: BoolArray
+    p: RefParams, v: FloatArray, short_front: FloatArray, short_rear: FloatArray, fwd: BoolArray
 ) -> FloatArray:
     """a4's force (N, >= 0): softplus of the speed above what can still stop in time.
 
     Room ahead = the sensing edge along travel (farthest-reaching active sensor,
     (R + range_max)|cos θ| − R) less the largest amount by which an active reading falls
-    short of range_max, projected on the travel direction. A reading appearing at
-    range_max therefore changes nothing (no jump), and a wall straight across is measured
-    exactly by the sensor nearest the travel direction.
+    short of range_max, projected on the travel direction (`_shortfall`). A reading
+    appearing at range_max therefore changes nothing (no jump), and a wall straight across
+    is measured exactly by the sensor nearest the travel direction.
     """
-    half = 2 * p.layout.m
     edge_front, edge_rear = p.sensing_edge
-    short = np.where(seen, p.range_max - np.minimum(np.where(seen, r, 0.0), p.range_max), 0.0)
-    short = short * p.sensor_cos
-    room = np.where(
-        fwd, edge_front - short[:, :half].max(axis=1), edge_rear - short[:, half:].max(axis=1)
-    )
+    room = np.where(fwd, edge_front - short_front, edge_rear - short_rear)
     v_lim = governor_limit(p, room - p.governor_margin)
     width = p.governor_width
     over = (np.abs(v) - v_lim) / width
@@ -336,7 +406,7 @@ def _integrate_v(
     v_inf = forcing / p.c_v
     v_new = v_inf + (v - v_inf) * np.exp(-dt / tau)
     crossed = (s * v > 0.0) & (s * v_new < 0.0)
-    if not crossed.any():
+    if not _count(crossed):
         return v_new
     # Time to zero: exp(-t0/tau) = v_inf / (v_inf - v), in (exp(-dt/tau), 1) when crossed.
     ratio = np.where(crossed, v_inf / np.where(crossed, v_inf - v, 1.0), 1.0)

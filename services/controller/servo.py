@@ -19,15 +19,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 import numpy.typing as npt
 
 from schemas.config import Config
+from services import fastnp as _umath
 from services.controller.reference import RefOutput
+from services.fastnp import count_nonzero as _count
 
 FloatArray = npt.NDArray[np.float64]
+# np.clip's ufunc and np.count_nonzero's C function, without their Python wrappers (the
+# same numbers; a wrapper costs more than the work on a few dozen robots).
+_clip: np.ufunc = _umath.clip
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
@@ -110,8 +115,12 @@ def feedforward_torque(p: ServoParams, v_dot: FloatArray, omega_dot: FloatArray)
     """Wheel torques (B, 2) that give v̇, ω̇ on the nominal robot (Eq. 1-2 with M0, I)."""
     total = p.mass0 * v_dot  # F_l + F_r
     diff = p.inertia * omega_dot / p.half_track  # F_r − F_l
-    out: FloatArray = np.stack([(total - diff) / 2.0, (total + diff) / 2.0], axis=1)
-    return out * p.wheel_radius
+    out: FloatArray = np.empty((*np.shape(total), 2))
+    np.subtract(total, diff, out=out[:, 0])
+    np.add(total, diff, out=out[:, 1])
+    out /= 2.0
+    out *= p.wheel_radius
+    return out
 
 
 def nominal_wheel_accel(p: ServoParams, torque: FloatArray) -> FloatArray:
@@ -120,6 +129,7 @@ def nominal_wheel_accel(p: ServoParams, torque: FloatArray) -> FloatArray:
     return out
 
 
+@lru_cache(maxsize=64)
 def observer_gains(bandwidth: float, dt: float) -> tuple[float, float, float]:
     """Gains (angle, speed, disturbance; in counts per period^k) that put the observer's three
     error poles at z = exp(−bandwidth·dt): the predict-correct filter's characteristic
@@ -144,7 +154,10 @@ def servo_step(
 
 
 def _finite(x: FloatArray, fallback: float | FloatArray = 0.0) -> FloatArray:
-    return np.where(np.isfinite(x), x, fallback)
+    ok = np.isfinite(x)
+    if _count(ok) == ok.size:
+        return x
+    return np.where(ok, x, fallback)
 
 
 def _observe(
@@ -164,7 +177,7 @@ def _observe(
     dist = (dist + l_dist * err) / (scale * dt)
     # A jump no observer can follow (garbage counts) restarts it at rest.
     sane = np.isfinite(speed + dist + phase)
-    if not sane.all():
+    if _count(sane) != sane.size:
         speed, dist = np.where(sane, speed, 0.0), np.where(sane, dist, 0.0)
         phase = np.where(sane, phase, _MID_COUNT)
     return speed, dist, phase
@@ -180,7 +193,10 @@ def _law(
     else:
         speed, dist, phase = state.speed, state.disturbance, state.phase
 
-    target = _finite(np.stack([ref.wheel_l, ref.wheel_r], axis=1))
+    target = np.empty(speed.shape)
+    target[:, 0] = ref.wheel_l
+    target[:, 1] = ref.wheel_r
+    target = _finite(target)
     ff = feedforward_torque(p, ref.v_dot, ref.omega_dot) if p.feedforward else np.zeros_like(speed)
     ff = _finite(ff)
     # Reference and expected speed for the same instant, the end of this period. Not with the
@@ -194,14 +210,14 @@ def _law(
     if p.ki > 0.0:
         # The integral never needs to hold more than twice the limit's worth of torque.
         bound = 2.0 * lim / p.ki
-        candidate = np.clip(candidate, -bound, bound)
+        candidate = _clip(candidate, -bound, bound)
     trial = base + p.ki * candidate
     # Conditional integration: freeze while saturated and the error pushes further out.
     winding = (np.abs(trial) > lim) & (np.sign(error) == np.sign(trial))
     integral = _finite(np.where(winding, state.integral, candidate))
-    torque = _finite(np.clip(base + p.ki * integral, -lim, lim))
+    torque = _finite(_clip(base + p.ki * integral, -lim, lim))
 
-    if fresh.any():
+    if _count(fresh):
         # A robot's first counts: nothing to compare them with yet.
         f = fresh[:, None]
         torque, integral = np.where(f, 0.0, torque), np.where(f, 0.0, integral)
@@ -214,6 +230,6 @@ def _law(
         phase=phase,
         torque=torque,
         last_counts=counts.copy(),
-        initialised=np.ones_like(state.initialised),
+        initialised=np.ones(state.initialised.shape, dtype=np.bool_),
     )
     return new, torque

@@ -28,6 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from schemas.config import Config, G
+from services.fastnp import count_nonzero as _count
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -104,6 +105,8 @@ def object_step(
     Semi-implicit Euler. A non-finite accel is taken as zero.
     """
     a = np.asarray(accel, dtype=np.float64).reshape(state.tilt.shape)
+    if _quiet(p, state, a):
+        return state
     a = np.where(np.isfinite(a), a, 0.0)
     toppled = state.toppled
 
@@ -140,3 +143,21 @@ def object_step(
         sliding=sliding,
         slipped=state.slipped | sliding | over,
     )
+
+
+def _quiet(p: ObjectParams, state: ObjectState, a: FloatArray) -> bool:
+    """Whether a step would leave every object exactly as it is: none sliding, none tipping
+    (each flat or toppled) and |a| (finite) below both the tip and the slip threshold.
+
+    Then `object_step`'s formulas give back the same numbers: the tilt is kept where not
+    tipping, the slide rate is already +0 where not sliding and slide + dt·0 is the slide.
+    """
+    if _count(state.sliding) or _count(state.slide_rate):
+        return False
+    if np.signbit(state.slide_rate).any():  # −0.0: the full step writes +0.0
+        return False
+    peak = float(np.abs(a).max()) if a.size else 0.0
+    if not peak <= min(p.tip_accel, p.slip_accel):  # also False for NaN / inf: full step
+        return False
+    tipping = (state.tilt != 0.0) | (state.tilt_rate != 0.0)
+    return bool(_count(tipping & ~state.toppled) == 0)

@@ -11,9 +11,14 @@ import numpy.typing as npt
 
 from schemas.config import Config
 from schemas.course import Pose
+from services import fastnp as _umath
+from services.fastnp import count_nonzero as _count
 from services.simulator.walls import Walls
 
 FloatArray = npt.NDArray[np.float64]
+# np.clip's ufunc and np.count_nonzero's C function, without their Python wrappers (the
+# same numbers; a wrapper costs more than the work on a few dozen robots).
+_clip: np.ufunc = _umath.clip
 BoolArray = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.int64]
 
@@ -109,7 +114,12 @@ class PlantState:
 
 def wheel_speeds(p: PlantParams, v: FloatArray, omega: FloatArray) -> FloatArray:
     """(B, 2) wheel speeds θ̇_l, θ̇_r (rad/s) of rolling without slip: R_w θ̇ = v ∓ L ω."""
-    return np.stack([v - p.half_track * omega, v + p.half_track * omega], axis=-1) / p.wheel_radius
+    turn = p.half_track * omega
+    out = np.empty((*np.shape(v), 2))
+    np.subtract(v, turn, out=out[..., 0])
+    np.add(v, turn, out=out[..., 1])
+    out /= p.wheel_radius
+    return out
 
 
 def _first_order(x0: FloatArray, force: FloatArray, m: float, f: float, dt: float) -> FloatArray:
@@ -151,17 +161,23 @@ def plant_step(
         raise ValueError(f"plant_step: dt must be positive and finite, got {dt}")
     b = state.batch
     tau = np.asarray(torque, dtype=np.float64).reshape(b, 2)
-    tau = np.clip(np.where(np.isfinite(tau), tau, 0.0), -p.torque_limit, p.torque_limit)
-    braking = np.broadcast_to(np.asarray(brake, dtype=np.bool_), (b,))
-    w0 = wheel_speeds(p, state.v, state.omega)
-    tau = np.where(braking[:, None], -p.brake_torque * np.sign(w0), tau)
+    if not np.isfinite(tau).all():
+        tau = np.where(np.isfinite(tau), tau, 0.0)
+    tau = _clip(tau, -p.torque_limit, p.torque_limit)
+    braking = np.asarray(brake, dtype=np.bool_)
+    if braking.shape != (b,):
+        braking = np.broadcast_to(braking, (b,))
+    any_brake = _count(braking) > 0
+    if any_brake:
+        w0 = wheel_speeds(p, state.v, state.omega)
+        tau = np.where(braking[:, None], -p.brake_torque * np.sign(w0), tau)
 
     force = (tau[:, 0] + tau[:, 1]) / p.wheel_radius
     moment = p.half_track * (tau[:, 1] - tau[:, 0]) / p.wheel_radius
     v1 = _first_order(state.v, force, p.mass, p.friction_v, dt)
     om1 = _first_order(state.omega, moment, p.inertia, p.friction_phi, dt)
 
-    if braking.any():
+    if any_brake:
         w1 = wheel_speeds(p, v1, om1)
         held = braking[:, None] & (np.sign(w1) != np.sign(w0))
         w1 = np.where(held, 0.0, w1)
@@ -197,8 +213,12 @@ def _resolve_contact(
     p: PlantParams, walls: Walls, x: FloatArray, y: FloatArray, phi: FloatArray, v: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray, FloatArray]:
     """Push overlapping circles out along the normal; remove the speed into the wall."""
-    hx, hy = np.cos(phi), np.sin(phi)
     touched = np.zeros(x.shape[0], dtype=np.bool_)
+    clear = walls.clearance(x, y, p.body_radius)
+    # Common case, nothing overlapping: the clearance alone (same numbers as `contact`).
+    if _count(clear < -_PUSHED) == 0:
+        return x, y, v, touched, clear
+    hx, hy = np.cos(phi), np.sin(phi)
     c = walls.contact(x, y, p.body_radius)
     for _ in range(CONTACT_ITERATIONS):
         # Not < 0: a circle just pushed out reads ±1e-17, and must not lose speed again.

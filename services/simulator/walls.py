@@ -11,8 +11,13 @@ import numpy.typing as npt
 
 from schemas.course import MIN_SEGMENT, Course
 from schemas.errors import CourseError
+from services import fastnp as _umath
+from services.fastnp import count_nonzero as _count
 
 FloatArray = npt.NDArray[np.float64]
+# np.clip's ufunc and np.count_nonzero's C function, without their Python wrappers (the
+# same numbers; a wrapper costs more than the work on a few dozen robots).
+_clip: np.ufunc = _umath.clip
 IntArray = npt.NDArray[np.intp]
 BoolArray = npt.NDArray[np.bool_]
 
@@ -74,6 +79,11 @@ class Walls:
     _grids: dict[float, SegmentGrid] = field(default_factory=dict, repr=False)
     _inv_len2: FloatArray = field(init=False, repr=False)
     _perp: FloatArray = field(init=False, repr=False)
+    _sx: FloatArray = field(init=False, repr=False)
+    _sy: FloatArray = field(init=False, repr=False)
+    _ex: FloatArray = field(init=False, repr=False)
+    _ey: FloatArray = field(init=False, repr=False)
+    _offsets: dict[int, IntArray] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         seg = self.end - self.start
@@ -88,6 +98,13 @@ class Walls:
         object.__setattr__(
             self, "_perp", np.stack([-seg[:, 1], seg[:, 0]], axis=-1) / length[:, None]
         )
+        # Per-axis copies for `clearance` (the same values `contact` derives each call).
+        sx, sy = self.start[:, 0].copy(), self.start[:, 1].copy()
+        object.__setattr__(self, "_sx", sx)
+        object.__setattr__(self, "_sy", sy)
+        object.__setattr__(self, "_ex", self.end[:, 0] - sx)
+        object.__setattr__(self, "_ey", self.end[:, 1] - sy)
+        object.__setattr__(self, "_offsets", {})
 
     @classmethod
     def from_course(cls, course: Course) -> Walls:
@@ -185,8 +202,44 @@ class Walls:
         )
 
     def clearance(self, x: FloatArray, y: FloatArray, radius: float) -> FloatArray:
-        """(B,) distance from each body circle to the nearest wall or obstacle edge (m)."""
-        return self.contact(x, y, radius).clearance
+        """(B,) distance from each body circle to the nearest wall or obstacle edge (m).
+
+        The same numbers as `contact(...).clearance`, without the point and normal.
+        """
+        px = np.asarray(x, dtype=np.float64)
+        py = np.asarray(y, dtype=np.float64)
+        if self.poly_onehot.shape[1] > 0 and _count(self.inside(px, py)):
+            return self.contact(px, py, radius).clearance
+        # The same operations as `contact`, in the same order, into reused buffers.
+        sx, sy, ex, ey = self._sx, self._sy, self._ex, self._ey
+        b = px.shape[0]
+        rx = np.subtract(px[:, None], sx)
+        ry = np.subtract(py[:, None], sy)
+        t = np.multiply(rx, ex)
+        tmp = np.multiply(ry, ey)
+        t += tmp
+        t *= self._inv_len2
+        _clip(t, 0.0, 1.0, out=t)
+        np.multiply(t, ex, out=tmp)
+        rx -= tmp
+        np.multiply(t, ey, out=tmp)
+        ry -= tmp
+        rx *= rx
+        ry *= ry
+        rx += ry  # dist2
+        j = rx.argmin(axis=1)
+        d2: FloatArray = rx.ravel().take(j + self._row_offsets(b))
+        np.sqrt(d2, out=d2)
+        d2 -= radius
+        return d2
+
+    def _row_offsets(self, b: int) -> IntArray:
+        """[0, N, 2N, ...] for B rows: flat indices of row starts in a (B, N) array."""
+        found = self._offsets.get(b)
+        if found is None:
+            found = np.arange(b, dtype=np.intp) * self.count
+            self._offsets[b] = found
+        return found
 
     def grid(self, radius: float) -> SegmentGrid:
         """The culling grid for query `radius` (m), built once per radius and kept."""
