@@ -101,7 +101,6 @@ def run_latency(workdir: Path, samples: int = 300, repeats: int = 3) -> LatencyR
     text = course_path("corridor").read_text(encoding="utf-8")
     spec = TrialSpec("bench", ROBOT, "1", "a3", "corridor", text, 0, cfg.robot.body_radius)
     start = encode(spec.start_event(0, 0.0, cfg, software_version()))
-    enc = encode(EncoderReading(seq=0, t=0.0, count_l=0, count_r=0))
     stick = encode(StickInput(seq=0, t=0.0, left=1.0, right=1.0, source="bench"))
     lat: list[list[float]] = []
     rtt: list[list[float]] = []
@@ -123,8 +122,27 @@ def run_latency(workdir: Path, samples: int = 300, repeats: int = 3) -> LatencyR
             )
         }
 
+        # A driver's readings at 1 kHz (the robot standing still): the controller steps on
+        # each new one, so a stick's effect shows in the motor command after the next.
+        feeding = threading.Event()
+
+        def feed() -> None:
+            n = 0
+            next_at = time.perf_counter()
+            while not feeding.is_set():
+                pubs["encoders"].put(
+                    encode(EncoderReading(seq=n, t=n * 0.001, count_l=0, count_r=0))
+                )
+                n += 1
+                next_at += 0.001
+                delay = next_at - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+
+        feeder = threading.Thread(target=feed, name="bench-encoders", daemon=True)
+        feeder.start()
+
         def zeroed() -> bool:
-            pubs["encoders"].put(enc)
             return probe.zeros >= 3
 
         try:
@@ -154,6 +172,8 @@ def run_latency(workdir: Path, samples: int = 300, repeats: int = 3) -> LatencyR
                 lat.append(lat_r)
                 rtt.append(rtt_r)
         finally:
+            feeding.set()
+            feeder.join(5.0)
             probe.close()
             release(*pubs.values(), s)
     p99 = [percentile(a, 99) for a in lat]

@@ -114,7 +114,7 @@ class ControllerService:
     def _take_due(self) -> tuple[float, int] | None:
         """Stamp and seq of a complete set of new readings (every active robot's), else None."""
         active = [r for r in self._robots.values() if r.active]
-        if not active or not all(r.fresh for r in active):
+        if not active or not all(r.fresh and r.encoders is not None for r in active):
             return None
         for r in active:
             r.fresh = False
@@ -157,7 +157,7 @@ class ControllerService:
             if msg.kind == "start":
                 r.condition, r.active = msg.condition, True
                 r.sticks.clear()
-                r.stick, r.encoders, r.ir = None, None, None
+                r.stick, r.encoders, r.ir, r.fresh = None, None, None, False
                 try:
                     from schemas.course import load_course_text
 
