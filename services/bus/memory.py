@@ -77,7 +77,7 @@ class MemoryBus:
         for s in targets:
             s.callback(key, bytes(payload))
 
-    def subscribe(self, key_expr: str, callback: Callback) -> _Sub:
+    def subscribe(self, key_expr: str, callback: Callback, *, ordered: bool = True) -> _Sub:
         sub = _Sub(key_expr, callback, self)
         with self._lock:
             self.subs.append(sub)

@@ -103,7 +103,9 @@ class Recorder:
         self.routing = Routing(self.settings.routing(), self.on_file)
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._thread.start()
-        self._sub = node.bus.subscribe(self.settings.key_expr, self.on_sample)
+        # Unordered: the callback only timestamps and queues; the session's ordered dispatcher
+        # would cost it most of its rate.
+        self._sub = node.bus.subscribe(self.settings.key_expr, self.on_sample, ordered=False)
 
     def step(self, node: Node) -> None:
         if self._thread is not None and not self._thread.is_alive():
