@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from schemas.errors import MrcError
-from services.experiment.driver import mrc_command
+from services.launch.supervisor import mrc_command
 from services.ports import free_port
 
 

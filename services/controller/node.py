@@ -42,7 +42,6 @@ class ControllerSettings(BaseModel):
     lockstep: bool = False
     condition: Condition = "a3"  # a run start event may set another per robot
     await_runs: bool = False  # lockstep experiments: act only on robots with a run
-    input_wait: float = 5.0  # lockstep: s to wait for a tick's encoders before failing
 
 
 @dataclass

@@ -12,7 +12,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -26,6 +25,7 @@ from schemas.messages import RunEvent
 from schemas.topics import key, parse_alive
 from services.bus import BusSettings, ZenohBus, open_bus
 from services.experiment.plan import Plan
+from services.launch.supervisor import mrc_command
 from services.ports import free_port
 from services.trial import TrialSpec, software_version
 
@@ -84,14 +84,6 @@ class Child:
         except OSError:
             return ""
         return "\n".join(text.splitlines()[-lines:])
-
-
-def mrc_command() -> list[str]:
-    """How to run `mrc` in this environment (the entry point beside this Python)."""
-    exe = Path(sys.executable).parent / "mrc"
-    if exe.exists():
-        return [str(exe)]
-    return [sys.executable, "-c", "from mrc_cli.app import main; main()"]
 
 
 @dataclass

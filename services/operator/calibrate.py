@@ -139,25 +139,7 @@ class StudyTable:
 
 def _truth(k: int, t: float, rows: TruthRows, i: int) -> TruthState:
     # model_construct: the rows come from the simulator, already valid; this is the hot path.
-    return TruthState.model_construct(
-        seq=k,
-        t=t,
-        x=float(rows.x[i]),
-        y=float(rows.y[i]),
-        phi=float(rows.phi[i]),
-        v=float(rows.v[i]),
-        omega=float(rows.omega[i]),
-        accel=float(rows.accel[i]),
-        lat_accel=float(rows.lat_accel[i]),
-        tilt=float(rows.tilt[i]),
-        slide=float(rows.slide[i]),
-        toppled=bool(rows.toppled[i]),
-        contact=bool(rows.contact[i]),
-        clearance=float(rows.clearance[i]),
-        peak_accel=float(rows.peak_accel[i]),
-        min_clearance=float(rows.min_clearance[i]),
-        sliding=bool(rows.sliding[i]),
-    )
+    return TruthState.model_construct(seq=k, t=t, **rows.fields(i))
 
 
 def _goal_side(rows: TruthRows, g0: np.ndarray, g1: np.ndarray) -> np.ndarray:

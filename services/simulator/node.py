@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
@@ -61,7 +61,6 @@ class _Robot:
     estop: bool = False
     active: bool = True
     ended: str = ""
-    angles: list[float] = field(default_factory=list)
 
 
 class SimulatorService:
@@ -78,6 +77,7 @@ class SimulatorService:
         self._restart = threading.Event()
         self.batch: SimulatorBatch | None = None
         self._applied: np.ndarray | None = None  # (B, 2) N m over the last period
+        self._ir_angles: list[float] = []  # rad, the same in every scan
         self.master: LockstepMaster | None = None
 
     # --- setup -------------------------------------------------------------------------
@@ -168,6 +168,7 @@ class SimulatorService:
         if any(s.course_text != specs[0].course_text for s in specs):
             raise LockstepError("one simulator serves one course: its robots' runs differ")
         self.batch = SimulatorBatch(self.cfg, course, [s.seed_for("ir") for s in specs])
+        self._ir_angles = [float(a) for a in self.batch.ir_params.angles]
         self._applied = None
         node.epoch = time.monotonic()
         return True
@@ -210,7 +211,7 @@ class SimulatorService:
         robots = list(self._robots.values())
         if b.ir_due():
             scan = b.ir()
-            angles = [float(a) for a in b.ir_params.angles]
+            angles = self._ir_angles
             for i, r in enumerate(robots):
                 if r.active:
                     ranges = [None if np.isnan(v) else float(v) for v in scan[i]]
@@ -238,28 +239,9 @@ class SimulatorService:
         for i, r in enumerate(self._robots.values()):
             if not r.active:
                 continue
-            x, y = float(rows.x[i]), float(rows.y[i])
-            r.truth.put(
-                TruthState(
-                    seq=r.truth.next_seq(),
-                    t=t,
-                    x=x,
-                    y=y,
-                    phi=float(rows.phi[i]),
-                    v=float(rows.v[i]),
-                    omega=float(rows.omega[i]),
-                    accel=float(rows.accel[i]),
-                    lat_accel=float(rows.lat_accel[i]),
-                    tilt=float(rows.tilt[i]),
-                    slide=float(rows.slide[i]),
-                    toppled=bool(rows.toppled[i]),
-                    contact=bool(rows.contact[i]),
-                    clearance=float(rows.clearance[i]),
-                    peak_accel=float(rows.peak_accel[i]),
-                    min_clearance=float(rows.min_clearance[i]),
-                    sliding=bool(rows.sliding[i]),
-                )
-            )
+            fields = rows.fields(i)
+            r.truth.put(TruthState(seq=r.truth.next_seq(), t=t, **fields))
+            x, y = float(fields["x"]), float(fields["y"])
             if not r.spec.run_id:
                 continue  # no trial: nothing ends
             crossed = self.batch.goal_time(i, t, x, y)

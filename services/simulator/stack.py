@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -44,6 +45,26 @@ class TruthRows:
     peak_accel: FloatArray
     min_clearance: FloatArray
     sliding: BoolArray
+
+    def fields(self, i: int) -> dict[str, Any]:
+        """Robot i's row as the fields of a TruthState (Python floats and bools)."""
+        return {
+            "x": float(self.x[i]),
+            "y": float(self.y[i]),
+            "phi": float(self.phi[i]),
+            "v": float(self.v[i]),
+            "omega": float(self.omega[i]),
+            "accel": float(self.accel[i]),
+            "lat_accel": float(self.lat_accel[i]),
+            "tilt": float(self.tilt[i]),
+            "slide": float(self.slide[i]),
+            "toppled": bool(self.toppled[i]),
+            "contact": bool(self.contact[i]),
+            "clearance": float(self.clearance[i]),
+            "peak_accel": float(self.peak_accel[i]),
+            "min_clearance": float(self.min_clearance[i]),
+            "sliding": bool(self.sliding[i]),
+        }
 
 
 class SimulatorBatch:
