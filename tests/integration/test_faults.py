@@ -280,9 +280,11 @@ def test_router_killed_and_restarted_every_service_reconnects_and_gaps_are_count
         f"\nrouter down {up_at - down_at:.2f} s; traffic back {back_at - up_at:.2f} s after "
         f"the new router; recorder gaps {gaps}\n{gap_line}"
     )
-    # The outage lost messages on every periodic topic, and the recorder counted exactly
-    # the jumps its own file shows.
-    for name in ("truth", "motor", "encoders", "stick"):
+    # The outage lost messages on every topic published on a clock of its own, and the
+    # recorder counted exactly the jumps its own file shows. (Motor commands answer encoder
+    # readings: while the readings cannot reach the controller it sends none, so its topic
+    # may have no gap at all.)
+    for name in ("truth", "encoders", "stick"):
         assert gaps.get(f"mrc/{robot}/{name}", 0) > 0, gaps
     assert gaps == recomputed
     assert f"{sum(json.loads(meta['gaps']).values())} missing" in gap_line
