@@ -62,7 +62,7 @@ class LockstepMaster:
         self._done: dict[str, int] = {}
         self._k = -1  # the tick in progress
         self._advance: Callable[[int], bool] | None = None
-        self._progress = threading.Event()
+        self._ticks = 0  # steps taken (progress for the timeout)
         self._finished = threading.Event()
         self._error: BaseException | None = None
         self._clock: TopicPublisher[ClockTick] = node.publisher("clock", robot=group)
@@ -130,7 +130,7 @@ class LockstepMaster:
         except BaseException as exc:
             self._error = exc
             self._finished.set()
-        self._progress.set()
+        self._ticks += 1  # progress, read by run(): no thread is woken per tick
 
     def _on_done(self, msg: TickDone) -> None:
         with self._lock:
@@ -153,11 +153,14 @@ class LockstepMaster:
         with self._lock:
             self._k = 0
         self._step(0)
-        while not self._finished.is_set():
+        seen, since = -1, time.monotonic()
+        while not self._finished.wait(0.05):
             if stop:
                 self._finished.set()
                 break
-            if not self._progress.wait(self.timeout):
+            if self._ticks != seen:
+                seen, since = self._ticks, time.monotonic()
+            elif time.monotonic() - since > self.timeout:
                 with self._lock:
                     k = self._k
                     late = [s for s in self.due(k) if self._done.get(s, -1) < k]
@@ -165,7 +168,6 @@ class LockstepMaster:
                     f"lockstep group {self.group}: no done for tick {k} from "
                     f"{', '.join(late)} within {self.timeout} s"
                 )
-            self._progress.clear()
         if self._error is not None:
             raise self._error
 

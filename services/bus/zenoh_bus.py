@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import queue
 import threading
 from collections.abc import Callable
 
@@ -61,16 +60,16 @@ class _Publisher:
                 log.debug("undeclare publisher %s: %s", self.key, exc)
 
 
-_Job = Callable[[], None] | None
-
-
 class ZenohBus:
     """A Zenoh session behind the Bus interface.
 
-    Every callback of the session runs on one dispatcher thread, in the order the samples
-    arrived: zenoh-python would otherwise run each subscriber's callback on its own thread,
-    and a message could be handled before one that arrived earlier on another key (lockstep
-    relies on that order). Callbacks must therefore not wait for another message.
+    Ordered callbacks run directly in Zenoh's receive task, in the order the samples arrived
+    on the link: zenoh-python would otherwise run each subscriber's callback on its own
+    thread, and a message could be handled before one that arrived earlier on another key
+    (lockstep relies on that order). Running them there rather than handing them to a
+    thread of ours saves a thread wake-up per message, the largest cost of a lockstep tick
+    after the round trip itself. Callbacks must therefore be short and must not wait for
+    another message: the link's next sample waits for them.
     """
 
     def __init__(self, settings: BusSettings) -> None:
@@ -81,30 +80,11 @@ class ZenohBus:
             where = ", ".join(settings.connect) or "(no endpoint)"
             raise BusError(f"cannot open a Zenoh session to {where}: {exc}") from exc
         self._closed = False
-        self._jobs: queue.SimpleQueue[_Job] = queue.SimpleQueue()
-        self._dispatcher = threading.Thread(
-            target=self._dispatch, name="zenoh-dispatch", daemon=True
-        )
-        self._dispatcher.start()
 
-    def _dispatch(self) -> None:
-        while True:
-            job = self._jobs.get()
-            if job is None or self._closed:
-                return  # closing: what is still queued is dropped, as the session's would be
-            try:
-                job()
-            except Exception:  # a callback's bug must not stop the dispatcher
-                log.exception("bus callback failed")
-
-    def _direct(self, fn: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback[zenoh.Sample]:
-        """A zenoh callback that only queues `fn(sample)` for the dispatcher, in order."""
-        jobs = self._jobs
-
-        def enqueue(sample: zenoh.Sample) -> None:
-            jobs.put(lambda: fn(sample))
-
-        return zenoh.handlers.Callback(enqueue, indirect=False)
+    @staticmethod
+    def _direct(fn: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback[zenoh.Sample]:
+        """`fn` as a callback run in Zenoh's receive task, in arrival order."""
+        return zenoh.handlers.Callback(fn, indirect=False)
 
     def publisher(self, key: str, *, express: bool = False) -> _Publisher:
         return _Publisher(self.session, key, express)
@@ -116,7 +96,7 @@ class ZenohBus:
         def on_sample(sample: zenoh.Sample) -> None:
             try:
                 callback(str(sample.key_expr), sample.payload.to_bytes())
-            except Exception:  # a callback's bug must not stop the dispatcher
+            except Exception:  # a callback's bug must not stop the receive task
                 log.exception("subscriber callback on %s failed", sample.key_expr)
 
         # Unordered: zenoh-python's own callback thread for this subscriber, fed from a queue
@@ -142,9 +122,4 @@ class ZenohBus:
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            # Let the dispatcher finish the callback it is in before the session goes: a
-            # callback putting on a closing session is the same race as on a publisher.
-            self._jobs.put(None)
-            if threading.current_thread() is not self._dispatcher:
-                self._dispatcher.join(timeout=5.0)
             self.session.close()
