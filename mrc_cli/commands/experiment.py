@@ -32,6 +32,15 @@ def experiment(
     realtime: Annotated[
         bool, typer.Option("--realtime", help="run on the wall clock instead of lockstep")
     ] = False,
+    side_by_side: Annotated[
+        int | None,
+        typer.Option(
+            "--side-by-side",
+            min=1,
+            help="robots per round (default: lockstep every trial at once; real time one "
+            "trial per operator per round)",
+        ),
+    ] = None,
     config: Annotated[Path | None, typer.Option("--config", help="configuration file")] = None,
     force: Annotated[
         bool, typer.Option("--force", help="run even if Eq. (15) fails for the course")
@@ -58,7 +67,10 @@ def experiment(
     check_eq15(cfg, load_course(course, cfg.robot.body_radius), force=force)
     text = course_path(course).read_text(encoding="utf-8")
     name = Path(course).stem if course.endswith((".yaml", ".yml", ".json", ".toml")) else course
-    plan = make_plan(ops, conds, name, text, seed, cfg)
+    # Lockstep: one round for every trial, as a tick costs a round trip whatever it carries.
+    # Real time: each robot needs its own share of the machine every millisecond.
+    batch = side_by_side if side_by_side is not None or realtime else len(ops) * len(conds)
+    plan = make_plan(ops, conds, name, text, seed, cfg, side_by_side=batch)
     out.mkdir(parents=True, exist_ok=True)
     console = Console(stderr=True)
     with Progress(

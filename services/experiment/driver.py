@@ -266,6 +266,7 @@ class Study:
             )
             for i, t in enumerate(trials):
                 end = self._watch.ends[t.robot]
+                place = self.plan.position.get(t.run_id, i + 1)
                 ev = RunEvent(
                     seq=1,
                     t=end.t,
@@ -275,7 +276,7 @@ class Study:
                     course=t.course_name,
                     seed=t.seed,
                     kind="end",
-                    detail=f"{end.kind}; round {j + 1}, position {i + 1}",
+                    detail=(f"{end.kind}; round {j + 1}, position {place} in the operator's order"),
                 )
                 bus.put(key("run", t.robot), encode(ev))
         finally:

@@ -1,8 +1,13 @@
 """The plan of a study: operators × conditions, the order of conditions counterbalanced.
 
 Orders come from a Williams design (a Latin square balanced for first-order carry-over when
-the number of conditions is even): operator i takes row i mod n. Trials run in rounds: round
-j holds every operator's j-th condition, side by side on separate robot ids.
+the number of conditions is even): operator i takes row i mod n. Trials run in rounds, side
+by side on separate robot ids through one set of services: by default round j holds every
+operator's j-th condition, as a study with people runs; `side_by_side` regroups the trials,
+in order of position, into rounds of that many robots. A synthetic operator or a script
+carries nothing from one trial to the next and every robot of a batch has its own state and
+seeds, so the grouping changes no trial's result (a test checks it), only the wall time:
+a lockstep tick costs a round trip whatever the number of robots it carries.
 """
 
 from __future__ import annotations
@@ -86,6 +91,7 @@ class Plan:
     """Rounds of trials; each round runs side by side through one set of services."""
 
     rounds: list[list[TrialSpec]]
+    position: dict[str, int]  # run id -> 1-based place in its operator's order
 
     @property
     def trials(self) -> list[TrialSpec]:
@@ -99,14 +105,20 @@ def make_plan(
     course_text: str,
     seed: int,
     cfg: Config,
+    side_by_side: int | None = None,
 ) -> Plan:
+    """The trials of operators × conditions, in rounds (see the module's doc)."""
+    if side_by_side is not None and side_by_side < 1:
+        raise ConfigError("--side-by-side", str(side_by_side), "give at least 1 robot per round")
     orders = williams_orders(len(conditions))
     rounds: list[list[TrialSpec]] = [[] for _ in conditions]
+    position: dict[str, int] = {}
     for i, op in enumerate(operators):
         order = orders[i % len(orders)]
         for j, ci in enumerate(order):
             cond = conditions[ci]
             run_id = f"{operator_label(op)}-{cond}-s{seed}"
+            position[run_id] = j + 1
             rounds[j].append(
                 TrialSpec(
                     run_id=run_id,
@@ -119,4 +131,7 @@ def make_plan(
                     body_radius=cfg.robot.body_radius,
                 )
             )
-    return Plan(rounds=[r for r in rounds if r])
+    if side_by_side is not None:
+        flat = [t for r in rounds for t in r]
+        rounds = [flat[i : i + side_by_side] for i in range(0, len(flat), side_by_side)]
+    return Plan(rounds=[r for r in rounds if r], position=position)

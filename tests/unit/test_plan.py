@@ -164,3 +164,24 @@ def test_make_plan_balances_carry_over_across_operators() -> None:
     # And each condition is in each round equally often.
     for rnd in plan.rounds:
         assert Counter(t.condition for t in rnd) == Counter(dict.fromkeys(conditions, 2))
+
+
+@pytest.mark.parametrize("n", [1, 3, 40, 100])
+def test_side_by_side_regroups_the_same_trials_in_order_of_position(n: int) -> None:
+    cfg = load_config(None)
+    ops = parse_operators("10")
+    conditions = parse_conditions("a1,a2,a3,a4")
+    by_position = make_plan(ops, conditions, "short", SHORT_COURSE, 1, cfg)
+    plan = make_plan(ops, conditions, "short", SHORT_COURSE, 1, cfg, side_by_side=n)
+    assert [len(r) for r in plan.rounds] == [min(n, 40 - i) for i in range(0, 40, n)]
+    # The same trials, in the same order: round by round of the Williams design.
+    assert plan.trials == by_position.trials
+    # Each trial keeps its place in its operator's order.
+    for j, rnd in enumerate(by_position.rounds):
+        for t in rnd:
+            assert plan.position[t.run_id] == by_position.position[t.run_id] == j + 1
+
+
+def test_side_by_side_refuses_empty_rounds() -> None:
+    with pytest.raises(ConfigError, match="--side-by-side"):
+        make_plan(["1"], ["a1"], "short", SHORT_COURSE, 1, load_config(None), side_by_side=0)
