@@ -5,19 +5,27 @@ by the experiment driver exactly as a study runs it, on a short course (services
 Wall time runs from the driver's `run` start event to the trial's end event, so process
 start-up is not counted. Each service's CPU time (its stop summary line) shows where the
 wall time went.
+
+Baseline, in the same run: a bare Zenoh ping-pong (no mrc layers) through a router, one
+sample each way per round trip. A lockstep tick needs at least that one round trip
+(encoders to the controller, its motor command back), so one control period over the bare
+round trip is the ceiling of simulated s per wall s for any design that keeps a router
+between simulator and controller and ticks every control period.
 """
 
 from __future__ import annotations
 
 import re
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from schemas.config import load_config
 from services.bench.courses import sprint_text
-from services.bench.procs import BenchError
-from services.bench.stats import Spread, spread
+from services.bench.peers import release, session
+from services.bench.procs import BenchError, procs
+from services.bench.stats import Spread, percentile, spread
 from services.experiment.driver import Study, StudySettings, TrialEnd
 from services.experiment.plan import make_plan
 from services.trial import TrialSpec
@@ -48,6 +56,8 @@ class LockstepResult:
     tick_ms: Spread  # wall ms per 1 ms tick
     cpu_seconds: dict[str, Spread]  # per service, over the process's life
     end: str  # kind and time of the trial's end (equal on every repeat, else an error)
+    bare_rtt_ms: Spread  # p50 of a bare Zenoh round trip through a router, per repeat
+    ceiling_sim_per_wall: Spread  # control period / bare round trip
     target: str = "at least 10 simulated s per wall s"
 
 
@@ -88,6 +98,35 @@ def run_trial(
     )
 
 
+PING, PONG = "bench/lockstep/ping", "bench/lockstep/pong"
+
+
+def bare_round_trip_ms(workdir: Path, samples: int = 2000) -> float:
+    """p50 of a bare Zenoh ping-pong of a stick-sized payload through a fresh router."""
+    payload = b'{"seq":0,"t":0.0,"count_l":0,"count_r":0,"torque_l":0.0,"torque_r":0.0}'
+    rtt: list[float] = []
+    with procs(workdir) as ps:
+        ep = ps.router()
+        echo = ps.peer("echo", "echo", ep, PING, PONG)
+        echo.wait_text(lambda t: "ready" in t, 30.0, "echo ready")
+        s = session(ep)
+        got = threading.Event()
+        sub = s.declare_subscriber(PONG, lambda _sample: got.set())
+        pub = s.declare_publisher(PING)
+        try:
+            for i in range(samples + 50):
+                got.clear()
+                t0 = time.perf_counter()
+                pub.put(payload)
+                if not got.wait(2.0):
+                    raise BenchError("no pong from the echo peer in 2 s")
+                if i >= 50:
+                    rtt.append((time.perf_counter() - t0) * 1e3)
+        finally:
+            release(sub, pub, s)
+    return percentile(rtt, 50)
+
+
 def run_lockstep(
     workdir: Path, repeats: int = 3, goal_x: float = 2.0
 ) -> tuple[LockstepResult, DistributedTrial]:
@@ -98,6 +137,7 @@ def run_lockstep(
         raise BenchError(f"lockstep trials ended differently on repeats: {sorted(ends)}")
     cfg = load_config(None)
     dt = cfg.timing.control_period
+    rtts = [bare_round_trip_ms(workdir / f"bare{r + 1}") for r in range(repeats)]
     first = trials[0]
     return (
         LockstepResult(
@@ -109,6 +149,8 @@ def run_lockstep(
             tick_ms=spread([t.wall / (t.end_t / dt) * 1e3 for t in trials]),
             cpu_seconds={r: spread([t.cpu.get(r, float("nan")) for t in trials]) for r in ROLES},
             end=f"{first.kind} at t = {first.end_t:.3f} s ({first.detail})",
+            bare_rtt_ms=spread(rtts),
+            ceiling_sim_per_wall=spread([dt * 1e3 / r for r in rtts]),
         ),
         first,
     )
