@@ -30,7 +30,8 @@ class NodeSettings(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     name: str
-    robot: str = DEFAULT_ROBOT
+    robot: str = DEFAULT_ROBOT  # the robot id, or the group name of a service of several
+    serves: tuple[str, ...] = ()  # the robots a service of several serves (a token each)
     bus: BusSettings = BusSettings()
     epoch: float | None = Field(
         default=None, description="monotonic time (s) at which the run began; default: start"
@@ -219,10 +220,13 @@ class Node:
             self.log.warning("rejected message #%d on %s", n, exc)
 
     def token(self) -> Handle:
-        """Declare this service's liveliness token `mrc/{robot}/alive/{name}`."""
-        h = self.bus.token(alive_key(self.name, self.robot))
-        self._handles.append(h)
-        return h
+        """Declare this service's liveliness token `mrc/{robot}/alive/{name}`, and one per
+        robot it serves: whoever watches a robot (the safety monitor) then knows which
+        robots lose a service when this process goes, not only which group."""
+        keys = dict.fromkeys(alive_key(self.name, r) for r in (self.robot, *self.settings.serves))
+        handles = [self.bus.token(k) for k in keys]
+        self._handles.extend(handles)
+        return _Handles(handles)
 
     def wait_for_message(self, timeout: float) -> bool:
         """Block up to `timeout` s until any subscription receives a valid message."""

@@ -34,9 +34,14 @@ AwaitOpt = Annotated[
 
 
 def _node(
-    name: str, group: str, connect: list[str] | None, user: str | None, pw: str | None
+    name: str,
+    group: str,
+    connect: list[str] | None,
+    user: str | None,
+    pw: str | None,
+    serves: tuple[str, ...] = (),
 ) -> NodeSettings:
-    return NodeSettings(name=name, robot=group, bus=bus_settings(connect, user, pw))
+    return NodeSettings(name=name, robot=group, serves=serves, bus=bus_settings(connect, user, pw))
 
 
 def _robots(robots: list[str] | None) -> tuple[str, ...]:
@@ -83,7 +88,9 @@ def simulator(
         ),
         load_config(config),
     )
-    run_node(svc.name, _node(svc.name, g, connect, user, password), open_bus, svc.setup, svc.run)
+    run_node(
+        svc.name, _node(svc.name, g, connect, user, password, robots), open_bus, svc.setup, svc.run
+    )
 
 
 @app.command()
@@ -134,7 +141,9 @@ def controller(
         ),
         cfg,
     )
-    run_node(svc.name, _node(svc.name, g, connect, user, password), open_bus, svc.setup, svc.run)
+    run_node(
+        svc.name, _node(svc.name, g, connect, user, password, robots), open_bus, svc.setup, svc.run
+    )
 
 
 @app.command()
@@ -171,7 +180,9 @@ def stick(
         ),
         load_config(config),
     )
-    run_node(svc.name, _node(svc.name, g, connect, user, password), open_bus, svc.setup, svc.run)
+    run_node(
+        svc.name, _node(svc.name, g, connect, user, password, robots), open_bus, svc.setup, svc.run
+    )
 
 
 @app.command()
@@ -207,4 +218,6 @@ def safety(
     svc = SafetyMonitor(
         SafetySettings(robots=robots, stale_timeout=stale_timeout, stale=stale), load_config(config)
     )
-    run_node(svc.name, _node(svc.name, g, connect, user, password), open_bus, svc.setup, svc.run)
+    run_node(
+        svc.name, _node(svc.name, g, connect, user, password, robots), open_bus, svc.setup, svc.run
+    )

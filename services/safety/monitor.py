@@ -57,6 +57,7 @@ class SafetyMonitor:
         self._robots: dict[str, _Robot] = {}
         self._node: Node | None = None
         self._lost: dict[str, set[str]] = {}  # group/robot -> lost services
+        self._live: dict[str, set[str]] = {}  # service -> groups/robots whose token is up
 
     def setup(self, node: Node) -> None:
         self._node = node
@@ -119,13 +120,19 @@ class SafetyMonitor:
             return
         with self._lock:
             lost = self._lost.setdefault(group, set())
+            live = self._live.setdefault(service, set())
             if up:
                 lost.discard(service)
+                live.add(group)
             else:
                 lost.add(service)
+                live.discard(group)
             targets = [r for r in self._robots.values() if group in (r.name, "*")]
-            if not targets:
-                targets = list(self._robots.values()) if self.s.robots == () else []
+            if not targets and self.s.robots == ():
+                # A group's token (a service of several robots): its robots are those with no
+                # token of that service of their own, which a service of several declares per
+                # robot; a robot whose own token is up is served by a process still there.
+                targets = [r for r in self._robots.values() if r.name not in live]
             now = self._node.now() if self._node else 0.0
             for r in targets:
                 kind_detail = f"{service} {'back' if up else 'lost'} (group {group})"

@@ -1,0 +1,95 @@
+"""The safety monitor and services of several robots: when one group's controller dies, the
+e-stop goes to that group's robots only, not to robots another controller still serves."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from schemas.codec import decode_as, encode
+from schemas.messages import SafetyEvent, TruthState
+from schemas.topics import key
+from services.bus import BusSettings, open_bus
+from tests.support.procs import Proc, mrc, start_router, wait_until
+from tests.support.trials import wait_alive
+
+pytestmark = pytest.mark.slow
+
+GROUPS = {"gA": ("a1", "a2"), "gB": ("b1",)}
+
+
+@pytest.fixture
+def endpoint() -> Iterator[str]:
+    proc, ep = start_router()
+    try:
+        yield ep
+    finally:
+        proc.stop()
+        proc.kill()
+
+
+def _touching(seq: int) -> TruthState:
+    """A robot against a wall: the monitor reports a collision, so it knows the robot."""
+    return TruthState(
+        seq=seq, t=0.0, x=0.0, y=0.0, phi=0.0, v=0.0, omega=0.0, accel=0.0, lat_accel=0.0,
+        tilt=0.0, slide=0.0, toppled=False, contact=True, clearance=0.0,
+    )  # fmt: skip
+
+
+def test_a_lost_group_estops_its_own_robots_only(endpoint: str) -> None:
+    bus = open_bus(BusSettings(connect=(endpoint,)))
+    events: list[tuple[float, str, SafetyEvent]] = []
+    lock = threading.Lock()
+
+    def on_event(k: str, payload: bytes) -> None:
+        msg = decode_as(SafetyEvent, payload, k)
+        with lock:
+            events.append((time.monotonic(), k.split("/")[1], msg))
+
+    def of(robot: str, kind: str, phase: str = "start") -> list[tuple[float, SafetyEvent]]:
+        with lock:
+            want = (kind, phase)
+            return [(at, e) for at, r, e in events if r == robot and (e.kind, e.phase) == want]
+
+    procs: dict[str, Proc] = {}
+    try:
+        bus.subscribe("mrc/*/safety", on_event)
+        procs["safety"] = mrc("safety", "-e", endpoint, name="safety")
+        wait_alive(bus, "r1", ["safety"], 30.0)
+        for g, robots in GROUPS.items():
+            args = [a for r in robots for a in ("--robot", r)]
+            procs[g] = mrc("controller", "--group", g, *args, "-e", endpoint, name=f"ctl-{g}")
+        for g, robots in GROUPS.items():
+            wait_alive(bus, g, ["controller"], 30.0)
+            for r in robots:  # a service of several robots declares a token per robot
+                wait_alive(bus, r, ["controller"], 30.0)
+        everyone = [r for rs in GROUPS.values() for r in rs]
+        for i, r in enumerate(everyone):
+            bus.put(key("truth", r), encode(_touching(i)))
+        wait_until(
+            lambda: all(of(r, "collision") for r in everyone), 10.0, "the monitor knowing robots"
+        )
+
+        procs["gA"].kill()
+        wait_until(
+            lambda: all(of(r, "estop") for r in GROUPS["gA"]), 10.0, "e-stops of gA's robots"
+        )
+        killed_b = time.monotonic()
+        procs["gB"].kill()
+        wait_until(lambda: bool(of("b1", "estop")), 10.0, "the e-stop of gB's robot")
+        # b1 kept its controller while gA's went: its first e-stop came with gB's loss.
+        first_b1 = min(at for at, _ in of("b1", "estop"))
+        assert first_b1 > killed_b, "b1 was e-stopped for the loss of another group's controller"
+        for _, e in of("b1", "service_lost"):
+            assert "gA" not in e.detail, e.detail
+        for r in GROUPS["gA"]:
+            [(_, lost)] = of(r, "service_lost")[:1]
+            assert "controller lost" in lost.detail
+    finally:
+        for p in procs.values():
+            p.stop()
+            p.kill()
+        bus.close()
