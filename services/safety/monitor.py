@@ -45,6 +45,16 @@ class _Robot:
     stale: StaleWatch
     in_trial: bool = True
     estop_reasons: set[str] = field(default_factory=set)
+    clock: tuple[float, float] | None = None  # (t of the latest truth, monotonic arrival)
+
+    def now(self, fallback: float) -> float:
+        """The robot's run time (the simulator's or driver's clock, whose truth stamps are
+        in it): the latest truth's t, plus the wall time since it arrived. `fallback` (the
+        monitor's own run time) until a truth has come."""
+        if self.clock is None:
+            return fallback
+        t, at = self.clock
+        return t + (time.monotonic() - at)
 
 
 class SafetyMonitor:
@@ -91,7 +101,9 @@ class SafetyMonitor:
     def _on_truth(self, robot: str, msg: TruthState) -> None:
         with self._lock:
             r = self._robot(robot)
-            r.stale.seen("truth", time.monotonic())
+            arrived = time.monotonic()
+            r.clock = (msg.t, arrived)
+            r.stale.seen("truth", arrived)
             self._emit(r, r.rules.feed(msg))
 
     def _on_any(self, key: str, payload: bytes) -> None:
@@ -107,7 +119,7 @@ class SafetyMonitor:
             if msg.kind == "start":
                 r.rules = SafetyRules(self.cfg)
                 r.stale = StaleWatch(dict(r.stale.timeouts))
-                r.in_trial = True
+                r.in_trial, r.clock = True, None  # a new run: the simulator's clock restarts
             else:
                 r.in_trial = False  # a finished robot going quiet is not stale
 
@@ -133,8 +145,9 @@ class SafetyMonitor:
                 # token of that service of their own, which a service of several declares per
                 # robot; a robot whose own token is up is served by a process still there.
                 targets = [r for r in self._robots.values() if r.name not in live]
-            now = self._node.now() if self._node else 0.0
+            own = self._node.now() if self._node else 0.0
             for r in targets:
+                now = r.now(own)
                 kind_detail = f"{service} {'back' if up else 'lost'} (group {group})"
                 self._emit(
                     r, [Occurrence("service_lost", "end" if up else "start", now, kind_detail)]
@@ -155,9 +168,10 @@ class SafetyMonitor:
                 if not r.in_trial or not self.s.stale:
                     continue
                 occ = r.stale.check(now_wall)
-                self._emit(r, [dataclasses.replace(o, t=now) for o in occ])
+                t = r.now(now)
+                self._emit(r, [dataclasses.replace(o, t=t) for o in occ])
                 for topic in ESTOP_ON_STALE:
-                    self._set_estop(r, f"stale:{topic}", topic in r.stale.stale, now)
+                    self._set_estop(r, f"stale:{topic}", topic in r.stale.stale, t)
 
     def run(self, node: Node, stop: StopFlag) -> None:
         while not stop:

@@ -118,9 +118,11 @@ class StickService:
         self._dirty = True
         self._last_t = 0.0  # lockstep: the last tick's time, to stamp the final release
         self.follower: LockstepFollower | None = None
+        self._node: Node | None = None
         self.period_ticks = max(1, round(cfg.timing.stick_period / cfg.timing.control_period))
 
     def setup(self, node: Node) -> None:
+        self._node = node
         if self.s.source != "run":
             n = operator_number(self.s.source)
             if n is None:
@@ -159,6 +161,10 @@ class StickService:
                     r.label = r.spec
                 r.active, r.released_sent, r.truth = True, False, None
                 self._dirty = True
+                if self.follower is None and self._node is not None:
+                    # Real time: stamp from the run's start, as the simulator does (their
+                    # clocks then agree to within the start event's latency).
+                    self._node.epoch = time.monotonic()
             else:
                 r.active = False
 

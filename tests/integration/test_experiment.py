@@ -8,6 +8,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 
 from schemas.config import Config
 from services.inprocess import run_inprocess
@@ -71,3 +72,50 @@ def test_experiment_runs_trials_and_the_report_reads_them_back(tmp_path: Path) -
             assert t["control_time"] == pytest.approx(outcome.goal_t, abs=1e-9), name
         else:
             assert t["control_time"] is None, name
+
+
+def test_realtime_trial_stamps_every_service_in_the_run_s_time(tmp_path: Path) -> None:
+    """Real time: simulator, controller, stick reader and safety monitor stamp `t` from the
+    run's start, so messages that arrive together carry about the same t."""
+    course = write_course(tmp_path)
+    out = tmp_path / "rt"
+    done = subprocess.run(
+        [
+            *(MRC, "experiment", "--realtime", "--course", str(course), "--operators", "1"),
+            *("--conditions", "a3", "--seed", "2", "--out", str(out)),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    [log] = [p for p in out.glob("*.mcap") if not p.name.startswith("rec-")]
+    arrivals: dict[str, list[tuple[int, float]]] = {}
+    with log.open("rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            if not channel.topic.startswith("mrc/"):
+                continue  # the Foxglove scene and tf channels
+            name = channel.topic.rsplit("/", 1)[-1]
+            t = json.loads(message.data)["t"]
+            arrivals.setdefault(name, []).append((message.log_time, t))
+    truth = arrivals["truth"]
+    assert len(truth) > 100
+
+    def offsets(name: str) -> list[float]:
+        """t of each `name` message less the t of the truth that arrived last before it."""
+        out, j = [], 0
+        for at, t in arrivals[name]:
+            while j + 1 < len(truth) and truth[j + 1][0] <= at:
+                j += 1
+            if truth[j][0] <= at:
+                out.append(t - truth[j][1])
+        return out
+
+    for name in ("stick", "motor", "reference"):
+        off = sorted(offsets(name))
+        assert off, name
+        median = off[len(off) // 2]
+        # Truth comes every 5 ms and a loaded machine delays a message by a few ms more
+        # (measured: 1-3 ms; a stick reader stamping from its own start was 59 ms off).
+        assert abs(median) < 0.02, f"{name}: t is {median:+.3f} s off the simulator's clock"
