@@ -27,6 +27,14 @@ class Publisher(Protocol):
     def close(self) -> None: ...
 
 
+class Heard(Protocol):
+    """A polled subscription: the keys of samples since the last `drain`."""
+
+    def drain(self) -> list[str]: ...
+
+    def close(self) -> None: ...
+
+
 class Bus(Protocol):
     """What services need from a bus. Keys are concrete key expressions from schemas.topics."""
 
@@ -38,6 +46,11 @@ class Bus(Protocol):
         """`callback(key, payload)` for each sample, in arrival order with the session's other
         callbacks; `ordered=False` runs it on a thread of its own, unordered with the others
         (for a callback that only timestamps and queues, like the recorder's: faster)."""
+        ...
+
+    def heard(self, key_expr: str, capacity: int) -> Heard:
+        """Which keys matching `key_expr` had samples, polled: no callback per sample (the
+        newest `capacity` samples are kept by the bus, older ones dropped)."""
         ...
 
     def token(self, key: str) -> Handle: ...

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import threading
 from dataclasses import dataclass, field
 
@@ -48,6 +49,22 @@ class _Token:
 
 
 @dataclass
+class _Heard:
+    key_expr: str
+    keys: collections.deque[str]
+    bus: MemoryBus
+
+    def drain(self) -> list[str]:
+        with self.bus._lock:
+            out = list(self.keys)
+            self.keys.clear()
+        return out
+
+    def close(self) -> None:
+        self.bus._remove_heard(self)
+
+
+@dataclass
 class _Publisher:
     key: str
     bus: MemoryBus
@@ -64,6 +81,7 @@ class MemoryBus:
     """Delivers each put to every matching subscriber, in the caller's thread."""
 
     subs: list[_Sub] = field(default_factory=list)
+    heards: list[_Heard] = field(default_factory=list)
     watches: list[_Watch] = field(default_factory=list)
     tokens: dict[str, int] = field(default_factory=dict)
     _lock: threading.RLock = field(default_factory=threading.RLock)
@@ -74,8 +92,22 @@ class MemoryBus:
     def put(self, key: str, payload: bytes) -> None:
         with self._lock:
             targets = [s for s in self.subs if matches(s.key_expr, key)]
+            for h in self.heards:
+                if matches(h.key_expr, key):
+                    h.keys.append(key)
         for s in targets:
             s.callback(key, bytes(payload))
+
+    def heard(self, key_expr: str, capacity: int) -> _Heard:
+        h = _Heard(key_expr, collections.deque(maxlen=capacity), self)
+        with self._lock:
+            self.heards.append(h)
+        return h
+
+    def _remove_heard(self, h: _Heard) -> None:
+        with self._lock:
+            if h in self.heards:
+                self.heards.remove(h)
 
     def subscribe(self, key_expr: str, callback: Callback, *, ordered: bool = True) -> _Sub:
         sub = _Sub(key_expr, callback, self)

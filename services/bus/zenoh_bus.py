@@ -28,6 +28,34 @@ class _Handle:
             self._obj = None
 
 
+class _Heard:
+    """A subscriber on a ring channel: Zenoh keeps the newest samples, nothing runs per
+    sample in Python; `drain` takes what is there."""
+
+    def __init__(self, session: zenoh.Session, key_expr: str, capacity: int) -> None:
+        self._sub: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]] | None = (
+            session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity))
+        )
+
+    def drain(self) -> list[str]:
+        out: list[str] = []
+        sub = self._sub
+        while sub is not None:
+            sample = sub.try_recv()
+            if sample is None:
+                break
+            out.append(str(sample.key_expr))
+        return out
+
+    def close(self) -> None:
+        sub, self._sub = self._sub, None
+        if sub is not None:
+            try:
+                sub.undeclare()
+            except zenoh.ZError as exc:
+                log.debug("undeclare: %s", exc)
+
+
 class _Publisher:
     """A declared publisher. Puts (often from the dispatcher thread) and the undeclare (from
     the thread that closes the node) are serialised: zenoh-python refuses to undeclare a
@@ -103,6 +131,9 @@ class ZenohBus:
         # filled without the GIL — the fastest intake, for callbacks that only enqueue.
         handler = self._direct(on_sample) if ordered else on_sample
         return _Handle(self.session.declare_subscriber(key_expr, handler))
+
+    def heard(self, key_expr: str, capacity: int) -> _Heard:
+        return _Heard(self.session, key_expr, capacity)
 
     def token(self, key: str) -> _Handle:
         return _Handle(self.session.liveliness().declare_token(key))

@@ -18,12 +18,15 @@ from pydantic import BaseModel, ConfigDict
 from schemas.config import Config
 from schemas.messages import RunEvent, SafetyEvent, TruthState
 from schemas.topics import parse_alive
+from services.bus.base import Heard
 from services.runner import Node, StopFlag, TopicPublisher
 from services.safety.rules import Occurrence, Phase, SafetyRules, StaleWatch
 
 STALE_TOPICS = ("stick", "encoders", "ir", "motor", "truth")
 ESTOP_ON_STALE = frozenset({"encoders", "ir", "motor"})
 ESTOP_ON_LOST = frozenset({"controller", "simulator"})
+# Samples a stale topic's ring keeps between checks: 20 ms of 1 kHz traffic from 200 robots.
+HEARD_CAPACITY = 4096
 
 
 class SafetySettings(BaseModel):
@@ -68,16 +71,21 @@ class SafetyMonitor:
         self._node: Node | None = None
         self._lost: dict[str, set[str]] = {}  # group/robot -> lost services
         self._live: dict[str, set[str]] = {}  # service -> groups/robots whose token is up
+        self._heard: list[tuple[str, Heard]] = []  # stale topic -> its polled subscription
 
     def setup(self, node: Node) -> None:
         self._node = node
         wanted = (lambda r: r in self.s.robots) if self.s.robots else None
         node.subscribe_robots("truth", TruthState, self._on_truth, wanted)
         node.subscribe_robots("run", RunEvent, self._on_run, wanted)
-        for name in STALE_TOPICS if self.s.stale else ():
-            if name == "truth":
-                continue
-            node.bus.subscribe(f"mrc/*/{name}", self._on_any)
+        # Staleness needs only whether a topic was heard since the last check, not every
+        # sample: polled ring channels cost nothing per message (encoders and motor come at
+        # 1 kHz per robot; a callback each was a sixth of a core).
+        self._heard = [
+            (name, node.bus.heard(f"mrc/*/{name}", HEARD_CAPACITY))
+            for name in (STALE_TOPICS if self.s.stale else ())
+            if name != "truth"
+        ]
         node.bus.watch_alive("mrc/*/alive/*", self._on_alive)
 
     def _robot(self, name: str) -> _Robot:
@@ -106,12 +114,12 @@ class SafetyMonitor:
             r.stale.seen("truth", arrived)
             self._emit(r, r.rules.feed(msg))
 
-    def _on_any(self, key: str, payload: bytes) -> None:
-        parts = key.split("/")
-        if len(parts) != 3 or (self.s.robots and parts[1] not in self.s.robots):
-            return
-        with self._lock:
-            self._robot(parts[1]).stale.seen(parts[2], time.monotonic())
+    def _take_heard(self, now_wall: float) -> None:
+        """Mark what was heard since the last check as seen now (caller holds the lock)."""
+        for name, heard in self._heard:
+            for robot in {k.split("/")[1] for k in heard.drain() if k.count("/") == 2}:
+                if not self.s.robots or robot in self.s.robots:
+                    self._robot(robot).stale.seen(name, now_wall)
 
     def _on_run(self, robot: str, msg: RunEvent) -> None:
         with self._lock:
@@ -164,6 +172,7 @@ class SafetyMonitor:
 
     def check(self, now_wall: float, now: float) -> None:
         with self._lock:
+            self._take_heard(now_wall)
             for r in self._robots.values():
                 if not r.in_trial or not self.s.stale:
                     continue
