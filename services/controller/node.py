@@ -30,7 +30,7 @@ from schemas.messages import (
     SafetyEvent,
     StickInput,
 )
-from services.controller.stack import ControllerBatch, ControlStep
+from services.controller.stack import ControllerBatch, ControlStep, elapsed
 from services.runner import Node, StopFlag, TopicPublisher
 
 
@@ -231,16 +231,21 @@ class ControllerService:
                 continue
             t, seq = due
             # Readings come one per period: the periods since the last set used are the seq
-            # difference (more than one when this loop fell behind: counted), bounded so that
-            # a long silence is not one giant step. Their stamps are wall-clock time, which a
-            # late driver does not advance evenly.
+            # difference (more than one when this loop fell behind: counted), and the step
+            # covers all of them; after a break longer than the watchdog, tracking starts
+            # again. Their stamps are wall-clock time, which a late driver does not advance
+            # evenly.
             periods = 1 if last_seq is None else seq - last_seq
             last_seq = seq
             if periods <= 0:
                 continue  # the driver restarted (seq from 0): the next reading steps
             if periods > 1:
                 self.deadline_misses += 1
-            self.control(t, self.ticks, min(periods, 5) * self.dt)
+            dt, resync = elapsed(periods, self.dt, self.cfg.plant.watchdog)
+            if resync and self.batch is not None:
+                with self._lock:
+                    self.batch.resync()
+            self.control(t, self.ticks, dt)
             self.ticks += 1
 
     def _publish(

@@ -52,6 +52,9 @@ class ServoParams:
     inertia: float  # I, kg m²
     half_track: float  # L, m
     wheel_radius: float  # R_w, m
+    # s, the control period: the horizon the reference is given for (the end of the coming
+    # period), whatever time the last step covered
+    period: float = 0.001
 
     @classmethod
     def from_config(cls, cfg: Config) -> ServoParams:
@@ -66,6 +69,7 @@ class ServoParams:
             inertia=cfg.robot.inertia,
             half_track=cfg.robot.half_track,
             wheel_radius=cfg.robot.wheel_radius,
+            period=cfg.timing.control_period,
         )
 
     @cached_property
@@ -201,7 +205,10 @@ def _law(
     ff = _finite(ff)
     # Reference and expected speed for the same instant, the end of this period. Not with the
     # disturbance: against a wall it is the reaction to the last torque, not to this one.
-    step_dt = dt if ok_dt else 0.0
+    # The observer above covered the whole `dt` since the last counts; this torque acts for
+    # the coming period only, so a late reading (real time: dt of several periods) must not
+    # predict dt ahead: 32 ms of braking taken as coming turned a stop into a +12 m/s² kick.
+    step_dt = min(dt, p.period) if ok_dt else 0.0
     error = target - (speed + nominal_wheel_accel(p, ff) * step_dt)
 
     lim = p.torque_limit

@@ -56,6 +56,22 @@ def _rows(mask: BoolArray, new: S, old: S) -> S:
     return dataclasses.replace(new, **out)
 
 
+def elapsed(periods: int, period: float, watchdog: float) -> tuple[float, bool]:
+    """The dt of a control step whose readings come `periods` control periods after the
+    previous ones (real time, where a busy machine skips some), and whether to resync.
+
+    dt is the true elapsed time: the counts moved over all of it, and an observer told less
+    reads the distance as speed (7 periods taken for 5 read 25% fast and drove the wheels
+    at the torque limit). A gap of more than half the motor driver's `watchdog` is a break,
+    not a late reading: with the command's own delay the driver may have braked meanwhile,
+    and a reference that went on without the robot would be chased at the torque limit; so
+    tracking starts again as at start-up, from the measured speeds.
+    """
+    if periods * period > 0.5 * watchdog:
+        return period, True
+    return periods * period, False
+
+
 class ControllerBatch:
     """Reference model + wheel servo + odometry of B robots, each in its own condition."""
 
@@ -129,6 +145,12 @@ class ControllerBatch:
             self.readings = np.where(ok, np.minimum(self.readings + 1, 2), self.readings)
             torque = np.where(ok[:, None], torque, 0.0)
         return ControlStep(torque=torque, ref=out, odom=self.odom)
+
+    def resync(self) -> None:
+        """Track every robot again as at start-up: the next counts are only recorded (torque
+        0) and the ones after take over from the measured speeds."""
+        self.readings = np.zeros(self.b, dtype=np.int64)
+        self.servo = dataclasses.replace(self.servo, initialised=np.zeros(self.b, dtype=np.bool_))
 
     def _take_over(
         self, second: BoolArray, counts: IntArray, odom: OdomState, dt: float
