@@ -38,7 +38,7 @@ def experiment(
             "--side-by-side",
             min=1,
             help="robots per round (default: lockstep every trial at once; real time one "
-            "trial per operator per round)",
+            "trial at a time)",
         ),
     ] = None,
     config: Annotated[Path | None, typer.Option("--config", help="configuration file")] = None,
@@ -68,8 +68,10 @@ def experiment(
     text = course_path(course).read_text(encoding="utf-8")
     name = Path(course).stem if course.endswith((".yaml", ".yml", ".json", ".toml")) else course
     # Lockstep: one round for every trial, as a tick costs a round trip whatever it carries.
-    # Real time: each robot needs its own share of the machine every millisecond.
-    batch = side_by_side if side_by_side is not None or realtime else len(ops) * len(conds)
+    # Real time: each robot needs its own share of the machine every millisecond; on two
+    # cores ten robots at 1 kHz fall so far behind that every object topples.
+    default = 1 if realtime else len(ops) * len(conds)
+    batch = default if side_by_side is None else side_by_side
     plan = make_plan(ops, conds, name, text, seed, cfg, side_by_side=batch)
     out.mkdir(parents=True, exist_ok=True)
     console = Console(stderr=True)
