@@ -57,7 +57,7 @@ class _Heard:
 
 
 class _Publisher:
-    """A declared publisher. Puts (often from the dispatcher thread) and the undeclare (from
+    """A declared publisher. Puts (often from a receive callback) and the undeclare (from
     the thread that closes the node) are serialised: zenoh-python refuses to undeclare a
     publisher that another thread is putting on ('Already borrowed', which aborted a
     service that was stopped while busy). A put after close is dropped."""

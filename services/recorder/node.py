@@ -103,8 +103,8 @@ class Recorder:
         self.routing = Routing(self.settings.routing(), self.on_file)
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._thread.start()
-        # Unordered: the callback only timestamps and queues; the session's ordered dispatcher
-        # would cost it most of its rate.
+        # Unordered: the callback only timestamps and queues, on zenoh-python's own thread; in
+        # the receive task (the ordered path) it would hold up the link's other samples.
         self._sub = node.bus.subscribe(self.settings.key_expr, self.on_sample, ordered=False)
 
     def step(self, node: Node) -> None:
