@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Callable
+from typing import Any
 
 import zenoh
 
@@ -16,8 +17,8 @@ log = logging.getLogger(__name__)
 
 
 class _Handle:
-    def __init__(self, obj: zenoh.Subscriber[None] | zenoh.LivelinessToken) -> None:
-        self._obj: zenoh.Subscriber[None] | zenoh.LivelinessToken | None = obj
+    def __init__(self, obj: zenoh.Subscriber[Any] | zenoh.LivelinessToken) -> None:
+        self._obj: zenoh.Subscriber[Any] | zenoh.LivelinessToken | None = obj
 
     def close(self) -> None:
         if self._obj is not None:
@@ -28,32 +29,22 @@ class _Handle:
             self._obj = None
 
 
-class _Heard:
+class _Heard(_Handle):
     """A subscriber on a ring channel: Zenoh keeps the newest samples, nothing runs per
     sample in Python; `drain` takes what is there."""
 
     def __init__(self, session: zenoh.Session, key_expr: str, capacity: int) -> None:
-        self._sub: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]] | None = (
-            session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity))
-        )
+        super().__init__(session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity)))
 
     def drain(self) -> list[str]:
         out: list[str] = []
-        sub = self._sub
-        while sub is not None:
+        sub = self._obj
+        while isinstance(sub, zenoh.Subscriber):
             sample = sub.try_recv()
             if sample is None:
                 break
             out.append(str(sample.key_expr))
         return out
-
-    def close(self) -> None:
-        sub, self._sub = self._sub, None
-        if sub is not None:
-            try:
-                sub.undeclare()
-            except zenoh.ZError as exc:
-                log.debug("undeclare: %s", exc)
 
 
 class _Publisher:

@@ -54,7 +54,7 @@ class ServoParams:
     wheel_radius: float  # R_w, m
     # s, the control period: the horizon the reference is given for (the end of the coming
     # period), whatever time the last step covered
-    period: float = 0.001
+    period: float
 
     @classmethod
     def from_config(cls, cfg: Config) -> ServoParams:

@@ -264,9 +264,9 @@ class Study:
                 self.s.round_timeout,
                 [*keep, *round_children],
             )
-            for i, t in enumerate(trials):
+            for t in trials:
                 end = self._watch.ends[t.robot]
-                place = self.plan.position.get(t.run_id, i + 1)
+                place = self.plan.position[t.run_id]
                 ev = RunEvent(
                     seq=1,
                     t=end.t,
@@ -276,7 +276,7 @@ class Study:
                     course=t.course_name,
                     seed=t.seed,
                     kind="end",
-                    detail=(f"{end.kind}; round {j + 1}, position {place} in the operator's order"),
+                    detail=f"{end.kind}; round {j + 1}, position {place} in the operator's order",
                 )
                 bus.put(key("run", t.robot), encode(ev))
         finally:

@@ -69,7 +69,6 @@ class SafetyMonitor:
         self._lock = threading.Lock()
         self._robots: dict[str, _Robot] = {}
         self._node: Node | None = None
-        self._lost: dict[str, set[str]] = {}  # group/robot -> lost services
         self._live: dict[str, set[str]] = {}  # service -> groups/robots whose token is up
         self._heard: list[tuple[str, Heard]] = []  # stale topic -> its polled subscription
 
@@ -139,14 +138,8 @@ class SafetyMonitor:
         if service not in ESTOP_ON_LOST:
             return
         with self._lock:
-            lost = self._lost.setdefault(group, set())
             live = self._live.setdefault(service, set())
-            if up:
-                lost.discard(service)
-                live.add(group)
-            else:
-                lost.add(service)
-                live.discard(group)
+            (live.add if up else live.discard)(group)
             targets = [r for r in self._robots.values() if group in (r.name, "*")]
             if not targets and self.s.robots == ():
                 # A group's token (a service of several robots): its robots are those with no

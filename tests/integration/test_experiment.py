@@ -19,23 +19,31 @@ from tests.support.trials import write_course
 pytestmark = pytest.mark.slow
 
 
-def test_experiment_runs_trials_and_the_report_reads_them_back(tmp_path: Path) -> None:
-    course = write_course(tmp_path)
-    out = tmp_path / "study"
+def run_experiment(course: Path, out: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    """`mrc experiment --course COURSE --out OUT ARGS...`, which must succeed."""
     done = subprocess.run(
-        [
-            *(MRC, "experiment", "--course", str(course), "--operators", "2,7"),
-            *("--conditions", "a1,a3", "--seed", "3", "--out", str(out)),
-        ],
+        [MRC, "experiment", "--course", str(course), "--out", str(out), *args],
         capture_output=True,
         text=True,
         timeout=240,
         check=False,
     )
     assert done.returncode == 0, done.stderr[-3000:]
+    return done
+
+
+def trial_logs(out: Path) -> list[Path]:
+    """A study's trial logs, sorted (not rec-*.mcap: messages outside any trial, such as a
+    service's last words after `end`)."""
+    return sorted(p for p in out.glob("*.mcap") if not p.name.startswith("rec-"))
+
+
+def test_experiment_runs_trials_and_the_report_reads_them_back(tmp_path: Path) -> None:
+    course = write_course(tmp_path)
+    out = tmp_path / "study"
+    done = run_experiment(course, out, "--operators", "2,7", "--conditions", "a1,a3", "--seed", "3")
     assert "Table 2" in done.stdout
-    # Messages outside any trial (a service's last words after `end`) go to rec-*.mcap.
-    logs = sorted(p for p in out.glob("*.mcap") if not p.name.startswith("rec-"))
+    logs = trial_logs(out)
     assert [p.name for p in logs] == [
         "op02-a1-s3.mcap",
         "op02-a3-s3.mcap",
@@ -79,18 +87,8 @@ def test_realtime_trial_stamps_every_service_in_the_run_s_time(tmp_path: Path) -
     run's start, so messages that arrive together carry about the same t."""
     course = write_course(tmp_path)
     out = tmp_path / "rt"
-    done = subprocess.run(
-        [
-            *(MRC, "experiment", "--realtime", "--course", str(course), "--operators", "1"),
-            *("--conditions", "a3", "--seed", "2", "--out", str(out)),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=240,
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
-    [log] = [p for p in out.glob("*.mcap") if not p.name.startswith("rec-")]
+    run_experiment(course, out, "--realtime", "--operators", "1", "--conditions", "a3", "--seed=2")
+    [log] = trial_logs(out)
     arrivals: dict[str, list[tuple[int, float]]] = {}
     with log.open("rb") as f:
         for _, channel, message in make_reader(f).iter_messages(log_time_order=True):

@@ -20,14 +20,14 @@ from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from schemas.config import Config, load_config
+from schemas.config import Config
 from schemas.course import load_course_text
 from schemas.messages import MotorCommand
 from services.controller.stack import ControllerBatch
 from services.ports import free_port
 from services.simulator.stack import SimulatorBatch
 from tests.support.faults import Truths, check_alive, latest_truth, mrc_cli, router_on
-from tests.support.procs import Proc, mrc, start_router, wait_until
+from tests.support.procs import Proc, mrc, wait_until
 from tests.support.trials import (
     SHORT_COURSE,
     Collector,
@@ -40,21 +40,6 @@ from tests.support.trials import (
 )
 
 STICK = 0.5  # both sticks: a straight run toward 2·0.5·8 N / C_v = 0.8 m/s
-
-
-@pytest.fixture(scope="module")
-def cfg() -> Config:
-    return load_config(None)
-
-
-@pytest.fixture(scope="module")
-def endpoint() -> Iterator[str]:
-    proc, ep = start_router()
-    try:
-        yield ep
-    finally:
-        proc.stop()
-        proc.kill()
 
 
 def brake_decel(cfg: Config) -> float:

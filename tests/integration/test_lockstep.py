@@ -13,7 +13,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from schemas.config import Config, load_config
+from schemas.config import Config
 from schemas.messages import IrScan, Message, RunEvent, StickInput, TruthState
 from schemas.topics import TOPICS
 from services.inprocess import run_inprocess
@@ -24,12 +24,6 @@ pytestmark = pytest.mark.slow
 
 ROBOTS = ("r7a", "r7b")
 SEED = 7
-
-
-
-@pytest.fixture(scope="module")
-def cfg() -> Config:
-    return load_config(None)
 
 
 @pytest.fixture(scope="module")

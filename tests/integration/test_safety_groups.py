@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterator
 
 import pytest
 
@@ -22,22 +21,12 @@ from schemas.messages import (
 )
 from schemas.topics import key
 from services.bus import BusSettings, open_bus
-from tests.support.procs import Proc, mrc, start_router, wait_until
+from tests.support.procs import Proc, mrc, wait_until
 from tests.support.trials import wait_alive
 
 pytestmark = pytest.mark.slow
 
 GROUPS = {"gA": ("a1", "a2"), "gB": ("b1",)}
-
-
-@pytest.fixture
-def endpoint() -> Iterator[str]:
-    proc, ep = start_router()
-    try:
-        yield ep
-    finally:
-        proc.stop()
-        proc.kill()
 
 
 def _touching(seq: int) -> TruthState:

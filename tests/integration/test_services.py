@@ -17,10 +17,10 @@ from typer.testing import CliRunner
 from mrc_cli import commands  # noqa: F401  (registers the commands)
 from mrc_cli.app import app
 from schemas.codec import encode
-from schemas.config import Config, load_config
+from schemas.config import Config
 from schemas.messages import MotorCommand, ReferenceState, SafetyEvent, StickInput, TruthState
 from schemas.topics import key
-from tests.support.procs import Proc, mrc, start_router, wait_until
+from tests.support.procs import Proc, mrc, wait_until
 from tests.support.trials import (
     GOAL_X,
     Collector,
@@ -39,22 +39,6 @@ from tests.support.trials import (
 pytestmark = pytest.mark.slow
 
 STICK = 0.5  # both sticks: 4 N each, a straight run at up to 0.8 m/s
-
-
-@pytest.fixture(scope="module")
-def cfg() -> Config:
-    return load_config(None)
-
-
-@pytest.fixture(scope="module")
-def endpoint() -> Iterator[str]:
-    """One router for the module's tests (each test uses its own robot id)."""
-    proc, ep = start_router()
-    try:
-        yield ep
-    finally:
-        proc.stop()
-        proc.kill()
 
 
 @contextmanager

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from schemas.config import Config, load_config
+from schemas.config import Config
 from services.inprocess import TrialOutcome, run_inprocess
 from services.simulator.stack import TruthRows
 from services.trial import TrialSpec
@@ -22,11 +22,6 @@ def goal_at(x: float) -> str:
 QUICK = SHORT_COURSE.replace(f"time_limit: {TIME_LIMIT}", "time_limit: 1.0").replace(
     goal_at(GOAL_X), goal_at(0.4)
 )
-
-
-@pytest.fixture(scope="module")
-def cfg() -> Config:
-    return load_config(None)
 
 
 def quick(operator: str, condition: str, seed: int, robot: str) -> TrialSpec:

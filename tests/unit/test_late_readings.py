@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from schemas.config import Config, load_config
+from schemas.config import Config
 from schemas.course import course_path, load_course_text
 from services.controller.stack import ControllerBatch, elapsed
 from services.simulator.stack import SimulatorBatch
@@ -66,11 +66,6 @@ def drive(cfg: Config, delay: int, miss: float, stall_p: float, stall: int, seed
             peak = max(peak, abs(float(sim.state.accel[0])))
         slid |= bool(sim.obj.sliding[0])
     return Outcome(peak, slid, bool(sim.obj.toppled[0]), resyncs, float(sim.state.v[0]))
-
-
-@pytest.fixture(scope="module")
-def cfg() -> Config:
-    return load_config(None)
 
 
 def test_on_time_readings_stay_within_the_tumble_limit(cfg: Config) -> None:
