@@ -27,7 +27,7 @@ from services.bench.stats import Spread, spread
 from services.recorder.info import log_info
 
 ROBOT = "bench"
-_PEAK = re.compile(r"writer queue peaked at (\d+)")
+_PEAK = re.compile(r"writer took at most (\d+) message")
 RATES = (10_000, 20_000, 50_000, 70_000, 100_000, 150_000, 200_000, 300_000)
 
 
@@ -48,7 +48,7 @@ class RateTrial:
     gaps: int
     drain: float  # s from the publisher's end to the subscriber's last message
     ok: bool
-    queue_peak: int | None = None  # recorder: most messages waiting for its writer thread
+    queue_peak: int | None = None  # recorder: most messages its writer took from the bus at once
 
 
 @dataclass(frozen=True)

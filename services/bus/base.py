@@ -35,6 +35,16 @@ class Heard(Protocol):
     def close(self) -> None: ...
 
 
+class Polled(Protocol):
+    """A polled subscription: the samples since the last `drain`, oldest first."""
+
+    def drain(self, limit: int) -> list[tuple[str, bytes]]:
+        """Up to `limit` (key, payload) samples, without waiting."""
+        ...
+
+    def close(self) -> None: ...
+
+
 class Bus(Protocol):
     """What services need from a bus. Keys are concrete key expressions from schemas.topics."""
 
@@ -51,6 +61,12 @@ class Bus(Protocol):
     def heard(self, key_expr: str, capacity: int) -> Heard:
         """Which keys matching `key_expr` had samples, polled: no callback per sample (the
         newest `capacity` samples are kept by the bus, older ones dropped)."""
+        ...
+
+    def polled(self, key_expr: str, capacity: int) -> Polled:
+        """Samples matching `key_expr`, polled: nothing runs per sample in Python until
+        `drain` (the bus keeps the newest `capacity`, dropping older ones). The cheapest
+        intake at high rates: no thread hand-off or GIL take-over per sample."""
         ...
 
     def token(self, key: str) -> Handle: ...

@@ -65,6 +65,21 @@ class _Heard:
 
 
 @dataclass
+class _Polled:
+    key_expr: str
+    samples: collections.deque[tuple[str, bytes]]
+    bus: MemoryBus
+
+    def drain(self, limit: int) -> list[tuple[str, bytes]]:
+        with self.bus._lock:
+            n = min(limit, len(self.samples))
+            return [self.samples.popleft() for _ in range(n)]
+
+    def close(self) -> None:
+        self.bus._remove_polled(self)
+
+
+@dataclass
 class _Publisher:
     key: str
     bus: MemoryBus
@@ -82,6 +97,7 @@ class MemoryBus:
 
     subs: list[_Sub] = field(default_factory=list)
     heards: list[_Heard] = field(default_factory=list)
+    polls: list[_Polled] = field(default_factory=list)
     watches: list[_Watch] = field(default_factory=list)
     tokens: dict[str, int] = field(default_factory=dict)
     _lock: threading.RLock = field(default_factory=threading.RLock)
@@ -95,6 +111,9 @@ class MemoryBus:
             for h in self.heards:
                 if matches(h.key_expr, key):
                     h.keys.append(key)
+            for p in self.polls:
+                if matches(p.key_expr, key):
+                    p.samples.append((key, bytes(payload)))
         for s in targets:
             s.callback(key, bytes(payload))
 
@@ -108,6 +127,17 @@ class MemoryBus:
         with self._lock:
             if h in self.heards:
                 self.heards.remove(h)
+
+    def polled(self, key_expr: str, capacity: int) -> _Polled:
+        p = _Polled(key_expr, collections.deque(maxlen=capacity), self)
+        with self._lock:
+            self.polls.append(p)
+        return p
+
+    def _remove_polled(self, p: _Polled) -> None:
+        with self._lock:
+            if p in self.polls:
+                self.polls.remove(p)
 
     def subscribe(self, key_expr: str, callback: Callback, *, ordered: bool = True) -> _Sub:
         sub = _Sub(key_expr, callback, self)

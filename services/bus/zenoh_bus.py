@@ -47,6 +47,25 @@ class _Heard(_Handle):
         return out
 
 
+class _Polled(_Handle):
+    """A subscriber on a ring channel whose samples a thread of ours takes in batches."""
+
+    def __init__(self, session: zenoh.Session, key_expr: str, capacity: int) -> None:
+        super().__init__(session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity)))
+
+    def drain(self, limit: int) -> list[tuple[str, bytes]]:
+        out: list[tuple[str, bytes]] = []
+        sub = self._obj
+        if not isinstance(sub, zenoh.Subscriber):
+            return out
+        for _ in range(limit):
+            sample = sub.try_recv()
+            if sample is None:
+                break
+            out.append((str(sample.key_expr), sample.payload.to_bytes()))
+        return out
+
+
 class _Publisher:
     """A declared publisher. Puts (often from a receive callback) and the undeclare (from
     the thread that closes the node) are serialised: zenoh-python refuses to undeclare a
@@ -125,6 +144,9 @@ class ZenohBus:
 
     def heard(self, key_expr: str, capacity: int) -> _Heard:
         return _Heard(self.session, key_expr, capacity)
+
+    def polled(self, key_expr: str, capacity: int) -> _Polled:
+        return _Polled(self.session, key_expr, capacity)
 
     def token(self, key: str) -> _Handle:
         return _Handle(self.session.liveliness().declare_token(key))

@@ -1,10 +1,9 @@
-"""The recorder service: `mrc/**` from the bus into MCAP files. The bus callback only stamps
-and enqueues; one writer thread parses, routes, writes and flushes."""
+"""The recorder service: `mrc/**` from the bus into MCAP files. The bus holds the samples;
+one writer thread takes them in batches, stamps, parses, routes, writes and flushes."""
 
 from __future__ import annotations
 
 import logging
-import queue
 import threading
 import time
 from collections.abc import Callable
@@ -14,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from schemas.errors import MrcError
 from schemas.topics import ALL_KEYS
-from services.bus.base import Handle
+from services.bus.base import Polled
 from services.recorder.router import (
     DEFAULT_MAX_BYTES,
     DEFAULT_MAX_SECONDS,
@@ -27,9 +26,8 @@ from services.runner import Node
 
 log = logging.getLogger("mrc.recorder")
 
-Item = tuple[int, str, bytes]
-_STOP = (0, "", b"")  # sentinel: the writer thread finishes what precedes it, then stops
 BATCH = 2000  # messages handled between two housekeeping checks
+POLL = 0.001  # s between looks at an empty bus
 
 
 class RecorderError(MrcError):
@@ -39,7 +37,8 @@ class RecorderError(MrcError):
 class RecorderSettings(BaseModel):
     """out: directory of the logs; max_bytes / max_seconds: split of the rolling file;
     flush_interval (s) / flush_messages: bound on what a killed recorder loses;
-    queue_max: messages waiting for the writer beyond which new ones are dropped (counted)."""
+    queue_max: messages the bus holds for the writer; beyond it the oldest are dropped, and
+    show in the file as missing by seq."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -63,7 +62,8 @@ class RecorderSettings(BaseModel):
 
 class Recorder:
     """A Service for services.runner: setup subscribes and starts the writer thread, step
-    watches it, teardown unsubscribes, drains the queue and closes every file cleanly."""
+    watches it, teardown lets the writer take what the bus still holds, closes every file
+    cleanly, then unsubscribes."""
 
     name = "recorder"
 
@@ -77,35 +77,26 @@ class Recorder:
         self.on_file = on_file
         self.on_ready = on_ready
         self.routing: Routing | None = None
-        self._q: queue.SimpleQueue[Item] = queue.SimpleQueue()
         self._max = settings.queue_max
-        self._drop_lock = threading.Lock()
-        self._dropped: dict[str, int] = {}
         self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
         self._failure: BaseException | None = None
-        self._sub: Handle | None = None
+        self._sub: Polled | None = None
         self._ready = False
-        self.queue_peak = 0  # most messages seen waiting for the writer
-
-    # -- bus thread: nothing but a timestamp and a put
-
-    def on_sample(self, key: str, payload: bytes) -> None:
-        now = time.time_ns()
-        if self._q.qsize() >= self._max:
-            with self._drop_lock:
-                self._dropped[key] = self._dropped.get(key, 0) + 1
-            return
-        self._q.put((now, key, payload))
+        self.batch_peak = 0  # most messages the writer took from the bus at once
 
     # -- Service
 
     def setup(self, node: Node) -> None:
         self.routing = Routing(self.settings.routing(), self.on_file)
-        self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
+        # Polled: the bus keeps the samples (without the GIL) and the writer takes them in
+        # batches; a Python callback per sample cost a third more CPU at 200k msg/s, CPU that
+        # the robot's own processes share on a small machine.
+        self._sub = node.bus.polled(self.settings.key_expr, self._max)
+        self._thread = threading.Thread(
+            target=self._run, args=(self._sub,), name="recorder-writer", daemon=True
+        )
         self._thread.start()
-        # Unordered: the callback only timestamps and queues, on zenoh-python's own thread; in
-        # the receive task (the ordered path) it would hold up the link's other samples.
-        self._sub = node.bus.subscribe(self.settings.key_expr, self.on_sample, ordered=False)
 
     def step(self, node: Node) -> None:
         if self._thread is not None and not self._thread.is_alive():
@@ -116,18 +107,18 @@ class Recorder:
                 self.on_ready()
 
     def teardown(self, node: Node) -> None:
+        self.stop()
         if self._sub is not None:
             self._sub.close()
             self._sub = None
-        self.stop()
         if self.routing is not None:
             _fill_counters(node, self.routing.totals)
-            node.log.info("writer queue peaked at %d message(s)", self.queue_peak)
+            node.log.info("writer took at most %d message(s) at once", self.batch_peak)
 
     def stop(self, timeout: float = 60.0) -> None:
-        """Let the writer finish the queue, close every file and end."""
+        """Let the writer take what the bus holds, close every file and end."""
         if self._thread is not None:
-            self._q.put(_STOP)
+            self._stop.set()
             self._thread.join(timeout)
             if self._thread.is_alive():
                 log.error("recorder writer did not finish within %.0f s", timeout)
@@ -135,38 +126,26 @@ class Recorder:
 
     # -- writer thread
 
-    def _run(self) -> None:
+    def _run(self, sub: Polled) -> None:
         assert self.routing is not None
         r = self.routing
-        q = self._q
-        wait = min(self.settings.flush_interval / 2.0, 0.1)
+        handle, now = r.handle, time.time_ns
         try:
-            stop = False
-            while not stop:
-                try:
-                    item = q.get(timeout=wait)
-                except queue.Empty:
-                    item = None
-                n = 0
-                while item is not None:
-                    if item is _STOP:
-                        stop = True
-                        break
-                    self._handle(r, item)
-                    n += 1
-                    if n >= BATCH:
-                        break
+            while True:
+                stopping = self._stop.is_set()  # read first: what came before it is taken
+                items = sub.drain(BATCH)
+                for key, payload in items:
                     try:
-                        item = q.get_nowait()
-                    except queue.Empty:
-                        item = None
-                self.queue_peak = max(self.queue_peak, q.qsize())
-                if self._dropped:
-                    with self._drop_lock:
-                        dropped, self._dropped = self._dropped, {}
-                    for key, count in dropped.items():
-                        r.note_dropped(key, count)
+                        handle(now(), key, payload)
+                    except Exception:  # a bug on one message must not end the recording
+                        self._bug(key)
+                self.batch_peak = max(self.batch_peak, len(items))
                 r.tick()
+                if not items:
+                    if stopping:
+                        break
+                    # Nothing waiting: look again in a millisecond (the stamps' resolution).
+                    self._stop.wait(POLL)
         except BaseException as exc:
             self._failure = exc
             log.exception("recorder writer failed")
@@ -176,13 +155,10 @@ class Recorder:
 
     _bugs = 0
 
-    def _handle(self, r: Routing, item: Item) -> None:
-        try:
-            r.handle(*item)
-        except Exception:  # a bug on one message must not end the recording
-            self._bugs += 1
-            if self._bugs <= 10:
-                log.exception("recorder: message on %s not recorded", item[1])
+    def _bug(self, key: str) -> None:
+        self._bugs += 1
+        if self._bugs <= 10:
+            log.exception("recorder: message on %s not recorded", key)
 
 
 def _fill_counters(node: Node, totals: Totals) -> None:

@@ -11,11 +11,12 @@ from pathlib import Path
 from typing import IO, Any
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 
 from schemas import messages as m
 from schemas.errors import LogError
 from schemas.export import model_schema
+from services.recorder.fast_mcap import FastWriter
 
 log = logging.getLogger("mrc.recorder")
 
@@ -94,7 +95,7 @@ class LogWriter:
             self._file: IO[bytes] = open(path, "xb")  # noqa: SIM115  (closed in close())
         except OSError as exc:
             raise LogError(str(path), f"cannot create: {exc.strerror or exc}") from exc
-        self._mcap = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._mcap = FastWriter(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._mcap.start(profile=PROFILE, library=library)
         self._schemas: dict[str, int] = {}  # schema name -> id
         self._channels: dict[str, tuple[int, str]] = {}  # topic -> (channel id, schema name)

@@ -1,9 +1,10 @@
-"""The recorder service on the in-memory bus: callback enqueues, writer thread writes, a full
-queue drops and counts, teardown closes every file cleanly."""
+"""The recorder service on the in-memory bus: the writer thread takes what the bus holds and
+writes it, a full bus queue drops the oldest (missing by seq), teardown closes every file."""
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 from mcap.reader import make_reader
@@ -44,18 +45,26 @@ def test_service_records_everything_and_closes_on_teardown(tmp_path: Path) -> No
     assert node.counters.received == {"stick": 500, "motor": 1}
 
 
-def test_full_queue_drops_and_counts(tmp_path: Path) -> None:
+def test_a_full_bus_queue_drops_the_oldest_and_the_file_shows_them_missing(
+    tmp_path: Path,
+) -> None:
     bus = MemoryBus()
     node = Node(NodeSettings(name="recorder"), bus)
     rec = Recorder(RecorderSettings(out=tmp_path, queue_max=3))
-    for s in range(5):  # the writer is not running yet: the queue holds 3
-        rec.on_sample("mrc/r1/stick", stick(s))
     rec.setup(node)
+    bus.put("mrc/r1/stick", stick(0))
+    deadline = time.monotonic() + 10.0
+    while not any(tmp_path.iterdir()):  # seq 0 taken: its file is open
+        assert time.monotonic() < deadline, "the writer took nothing in 10 s"
+        time.sleep(0.005)
+    with bus._lock:  # the writer cannot drain meanwhile: the queue holds the newest 3
+        for s in range(1, 6):
+            bus.put("mrc/r1/stick", stick(s))
     rec.teardown(node)
     (path,) = tmp_path.iterdir()
     with open(path, "rb") as f:
         reader = make_reader(f)
         seqs = [msg.sequence for _s, _c, msg in reader.iter_messages()]
         meta = {md.name: md.metadata for md in reader.iter_metadata()}
-    assert seqs == [0, 1, 2]
-    assert json.loads(meta["mrc.recorder"]["dropped"]) == {"mrc/r1/stick": 2}
+    assert seqs == [0, 3, 4, 5]
+    assert json.loads(meta["mrc.recorder"]["gaps"]) == {"mrc/r1/stick": 2}
