@@ -40,13 +40,20 @@ x-mrc-environment: &environment
   MRC_USER:                   # no value: passed through from the shell when set
   MRC_PASSWORD:
 
+# Router, simulator and controller: SCHED_FIFO at MRC_RT_PRIORITY for real-time runs (0 =
+# normal scheduling). Containers need the SYS_NICE capability for it (cap_add below).
+x-mrc-rt-environment: &rt-environment
+  <<: *environment
+  MRC_RT_PRIORITY: ${MRC_RT_PRIORITY:-0}
+
 x-mrc-config: &config ${MRC_CONFIG_FILE:-./mrc.toml}:/etc/mrc/mrc.toml:ro
 
 services:
   router:
     <<: *image
-    command: [router, --listen, "tcp/0.0.0.0:7447"]
+    command: [router, --listen, "tcp/0.0.0.0:7447", --rt-priority, "${MRC_RT_PRIORITY:-0}"]
     ports: ["${MRC_ROUTER_PORT:-7447}:7447"]
+    cap_add: [SYS_NICE]
     restart: unless-stopped
 
   recorder:
@@ -70,7 +77,8 @@ services:
   simulator:
     <<: *image
     command: [simulator, --course, "${MRC_COURSE:-corridor}", --seed, "${MRC_SEED:-0}"]
-    environment: *environment
+    environment: *rt-environment
+    cap_add: [SYS_NICE]
     volumes: [*config]
     depends_on: [router, recorder, safety]
     restart: on-failure
@@ -78,7 +86,8 @@ services:
   controller:
     <<: *image
     command: [controller, --condition, "${MRC_CONDITION:-a3}"]
-    environment: *environment
+    environment: *rt-environment
+    cap_add: [SYS_NICE]
     volumes: [*config]
     depends_on: [simulator]
     restart: on-failure

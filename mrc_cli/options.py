@@ -50,6 +50,16 @@ LockstepOpt = Annotated[
     ),
 ]
 VerboseOpt = Annotated[bool, typer.Option("--verbose", "-v", help="debug logging")]
+RtPriorityOpt = Annotated[
+    int,
+    typer.Option(
+        "--rt-priority",
+        envvar="MRC_RT_PRIORITY",
+        min=0,
+        max=99,
+        help="SCHED_FIFO priority for a real-time run (0: normal scheduling)",
+    ),
+]
 UserOpt = Annotated[str | None, typer.Option("--user", envvar="MRC_USER", help="bus user name")]
 PasswordOpt = Annotated[
     str | None, typer.Option("--password", envvar="MRC_PASSWORD", help="bus password")

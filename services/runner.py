@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 import signal
 import threading
@@ -19,6 +20,7 @@ from schemas.errors import DecodeError
 from schemas.topics import DEFAULT_ROBOT, alive_key, topic
 from services.bus.base import Bus, Handle, Publisher, Queued
 from services.bus.settings import BusSettings
+from services.priority import MAX_PRIORITY, realtime
 
 M = TypeVar("M", bound=m.Message)
 Delivery = Literal["queue", "latest"]
@@ -35,6 +37,9 @@ class NodeSettings(BaseModel):
     bus: BusSettings = BusSettings()
     epoch: float | None = Field(
         default=None, description="monotonic time (s) at which the run began; default: start"
+    )
+    rt_priority: int = Field(
+        default=0, ge=0, le=MAX_PRIORITY, description="SCHED_FIFO priority; 0: normal"
     )
 
 
@@ -332,10 +337,14 @@ def run_service(
     """Run `service` until SIGINT/SIGTERM: open the bus, declare the token, loop, close cleanly."""
     stop = stop or StopFlag()
     stop.install()
+    realtime(settings.rt_priority, settings.name)  # before the bus starts its threads
     bus = bus_factory(settings.bus)
     node = Node(settings, bus)
     try:
         service.setup(node)
+        # Start-up's objects (modules, schemas: ~40k) out of the collector's reach: a full
+        # collection over them takes ~10 ms, ten missed periods of a 1 kHz loop.
+        gc.freeze()
         node.token()
         node.log.info("%s up on robot %s", service.name, settings.robot)
         try:
@@ -362,10 +371,14 @@ def run_node(
     `body(node, stop)` runs until `stop` is set or its work is done."""
     stop = stop or StopFlag()
     stop.install()
+    realtime(settings.rt_priority, settings.name)  # before the bus starts its threads
     bus = bus_factory(settings.bus)
     node = Node(settings, bus)
     try:
         setup(node)
+        # Start-up's objects (modules, schemas: ~40k) out of the collector's reach: a full
+        # collection over them takes ~10 ms, ten missed periods of a 1 kHz loop.
+        gc.freeze()
         node.token()
         node.log.info("%s up (group %s)", name, settings.robot)
         body(node, stop)

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from mrc_cli.app import app, handles_errors
+from mrc_cli.options import RtPriorityOpt
 from schemas.config import load_config
 from schemas.course import course_path, load_course
 
@@ -32,6 +33,7 @@ def experiment(
     realtime: Annotated[
         bool, typer.Option("--realtime", help="run on the wall clock instead of lockstep")
     ] = False,
+    rt_priority: RtPriorityOpt = 0,
     side_by_side: Annotated[
         int | None,
         typer.Option(
@@ -100,6 +102,7 @@ def experiment(
                 lockstep=not realtime,
                 course=course,
                 force=force,
+                rt_priority=rt_priority,
             ),
             on_trial_end=ended,
             on_status=status,

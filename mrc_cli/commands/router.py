@@ -8,6 +8,8 @@ from typing import Annotated
 import typer
 
 from mrc_cli.app import app, handles_errors, setup_logging
+from mrc_cli.options import RtPriorityOpt
+from services.priority import realtime
 from services.router import start_router
 from services.runner import StopFlag
 
@@ -23,9 +25,11 @@ def router(
         Path | None, typer.Option("--config", help="Zenoh JSON5 router config (ACL, auth, TLS)")
     ] = None,
     admin: Annotated[bool, typer.Option(help="enable the admin space")] = False,
+    rt_priority: RtPriorityOpt = 0,
 ) -> None:
     """Run a Zenoh router in this process until SIGINT or SIGTERM."""
     setup_logging()
+    realtime(rt_priority, "router")  # before the router's threads start
     endpoints = tuple(listen) if listen else (() if config else ("tcp/127.0.0.1:7447",))
     stop = StopFlag()
     stop.install()

@@ -14,6 +14,7 @@ from mrc_cli.options import (
     LockstepOpt,
     PasswordOpt,
     RobotsOpt,
+    RtPriorityOpt,
     UserOpt,
     VerboseOpt,
     bus_settings,
@@ -40,8 +41,15 @@ def _node(
     user: str | None,
     pw: str | None,
     serves: tuple[str, ...] = (),
+    rt_priority: int = 0,
 ) -> NodeSettings:
-    return NodeSettings(name=name, robot=group, serves=serves, bus=bus_settings(connect, user, pw))
+    return NodeSettings(
+        name=name,
+        robot=group,
+        serves=serves,
+        bus=bus_settings(connect, user, pw),
+        rt_priority=rt_priority,
+    )
 
 
 def _robots(robots: list[str] | None) -> tuple[str, ...]:
@@ -67,6 +75,7 @@ def simulator(
     connect: ConnectOpt = None,
     user: UserOpt = None,
     password: PasswordOpt = None,
+    rt_priority: RtPriorityOpt = 0,
     verbose: VerboseOpt = False,
 ) -> None:
     """Simulate the robot: plant, motors, encoders, IR sensors, carried object (and the
@@ -89,7 +98,11 @@ def simulator(
         load_config(config),
     )
     run_node(
-        svc.name, _node(svc.name, g, connect, user, password, robots), open_bus, svc.setup, svc.run
+        svc.name,
+        _node(svc.name, g, connect, user, password, robots, rt_priority),
+        open_bus,
+        svc.setup,
+        svc.run,
     )
 
 
@@ -116,6 +129,7 @@ def controller(
     connect: ConnectOpt = None,
     user: UserOpt = None,
     password: PasswordOpt = None,
+    rt_priority: RtPriorityOpt = 0,
     verbose: VerboseOpt = False,
 ) -> None:
     """Run the reference model and wheel servo: stick, encoders, IR in; motor out."""
@@ -142,7 +156,11 @@ def controller(
         cfg,
     )
     run_node(
-        svc.name, _node(svc.name, g, connect, user, password, robots), open_bus, svc.setup, svc.run
+        svc.name,
+        _node(svc.name, g, connect, user, password, robots, rt_priority),
+        open_bus,
+        svc.setup,
+        svc.run,
     )
 
 

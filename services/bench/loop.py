@@ -1,6 +1,8 @@
 """loop: `mrc controller` at 1 kHz in real time with simulator, stick reader (operator 1),
 safety monitor and recorder running: period jitter p99 and deadline misses per 10,000 periods.
 
+Each repeat runs twice: normal scheduling, then router, simulator and controller under
+SCHED_FIFO (services.priority; refused without the right, which the result says).
 Two views, both from outside the controller:
 - its own: each motor command carries `t`, the controller's clock read right after it woke
   for the period; |Δt − dt| over consecutive commands is its period jitter, and an interval
@@ -33,17 +35,29 @@ _SUMMARY = re.compile(r"controller stopping;.*ticks (\d+), deadline misses (\d+)
 
 
 @dataclass(frozen=True)
-class LoopResult:
-    seconds: float  # measured window per repeat
-    repeats: int
-    services: list[str]
+class LoopRun:
+    """The figures under one scheduling of router, simulator and controller."""
+
+    scheduling: str  # normal | SCHED_FIFO n | SCHED_FIFO n refused (normal)
     periods: Spread  # motor commands seen in the window
     stamp_jitter_p99_ms: Spread  # controller's wake-up, from the motor commands' `t`
     stamp_jitter_max_ms: Spread
     arrival_jitter_p99_ms: Spread  # at a bare subscriber
     misses_per_10k: Spread  # intervals of `t` over 2·dt, per 10,000 periods
     controller_misses_per_10k: Spread  # the controller's own Counters, whole life
+
+
+@dataclass(frozen=True)
+class LoopResult:
+    seconds: float  # measured window per repeat
+    repeats: int
+    services: list[str]
+    normal: LoopRun  # default scheduling
+    realtime: LoopRun  # router, simulator and controller under SCHED_FIFO
     target: str = "p99 jitter under 0.5 ms, misses under 0.1% (10 per 10,000)"
+
+
+RT_PRIORITY = 50
 
 
 def _window(s: zenoh.Session, robot: str, seconds: float) -> tuple[list[int], list[float]]:
@@ -68,19 +82,32 @@ def _window(s: zenoh.Session, robot: str, seconds: float) -> tuple[list[int], li
 def run_loop(
     workdir: Path, seconds: float = 10.0, repeats: int = 3, every_service: bool = True
 ) -> LoopResult:
-    dt = load_config(None).timing.control_period
-    robot = "r1"
+    """Each repeat measures both schedulings, one after the other."""
     services = ["simulator", "controller", "stick"] + (
         ["safety", "record"] if every_service else []
     )
+    runs = [
+        _run(workdir / name, seconds, repeats, every_service, prio)
+        for name, prio in (("normal", 0), ("realtime", RT_PRIORITY))
+    ]
+    return LoopResult(
+        seconds=seconds, repeats=repeats, services=services, normal=runs[0], realtime=runs[1]
+    )
+
+
+def _run(workdir: Path, seconds: float, repeats: int, every_service: bool, prio: int) -> LoopRun:
+    dt = load_config(None).timing.control_period
+    robot = "r1"
+    rt = ["--rt-priority", str(prio)]
+    granted: list[bool] = []
     per: dict[str, list[float]] = {k: [] for k in ("n", "sj", "smax", "aj", "miss", "cmiss")}
     for r in range(repeats):
         with procs(workdir / f"repeat{r + 1}") as ps:
-            ep = ps.router()
+            ep = ps.router(*rt)
             args = ["-e", ep, "--robot", robot]
             started = [
-                ps.mrc("simulator", "simulator", "--realtime", *args),
-                ps.mrc("controller", "controller", "--realtime", *args),
+                ps.mrc("simulator", "simulator", "--realtime", *rt, *args),
+                ps.mrc("controller", "controller", "--realtime", *rt, *args),
                 ps.mrc("stick", "stick", "--source", "operator:1", "--realtime", *args),
             ]
             if every_service:
@@ -108,6 +135,7 @@ def run_loop(
             if m is None:
                 raise BenchError(f"controller printed no summary line; log {ctl.log}")
             ticks, misses = int(m.group(1)), int(m.group(2))
+            granted.append(f"SCHED_FIFO priority {prio}" in ctl.text())
         if len(stamps) < 3:
             raise BenchError(f"only {len(stamps)} motor commands in {seconds} s")
         ds = np.diff(np.asarray(stamps))
@@ -119,10 +147,11 @@ def run_loop(
         per["aj"].append(float(np.percentile(np.abs(da - dt), 99)) * 1e3)
         per["miss"].append(float(np.count_nonzero(ds > 2 * dt)) / ds.size * 1e4)
         per["cmiss"].append(misses / max(ticks, 1) * 1e4)
-    return LoopResult(
-        seconds=seconds,
-        repeats=repeats,
-        services=services,
+    scheduling = "normal"
+    if prio:
+        scheduling = f"SCHED_FIFO {prio}" if all(granted) else f"SCHED_FIFO {prio} refused (normal)"
+    return LoopRun(
+        scheduling=scheduling,
         periods=spread(per["n"]),
         stamp_jitter_p99_ms=spread(per["sj"]),
         stamp_jitter_max_ms=spread(per["smax"]),

@@ -118,10 +118,10 @@ class Procs(contextlib.AbstractContextManager["Procs"]):
         """A bench peer (`python -m services.bench.peers ...`): bare Zenoh, no mrc layers."""
         return self.start(name, [sys.executable, "-m", "services.bench.peers", *args])
 
-    def router(self) -> str:
+    def router(self, *extra: str) -> str:
         """`mrc router` on a free port, once it says it is ready; its endpoint."""
         endpoint = f"tcp/127.0.0.1:{free_port()}"
-        p = self.mrc("router", "router", "--listen", endpoint)
+        p = self.mrc("router", "router", "--listen", endpoint, *extra)
         p.wait_text(lambda s: "ready" in s, 30.0, "router ready")
         return endpoint
 

@@ -43,6 +43,7 @@ class StudySettings:
     force: bool = False  # run even if Eq. (15) fails for the course
     round_timeout: float = 900.0  # s of wall time a round may take
     ready_timeout: float = 60.0
+    rt_priority: int = 0  # real time: SCHED_FIFO for router, simulators, controllers
 
 
 @dataclass
@@ -118,7 +119,7 @@ class Study:
     # --- processes ---------------------------------------------------------------------
     def _env(self) -> dict[str, str]:
         env = dict(os.environ)
-        for k in ("MRC_ROBOT", "MRC_GROUP", "MRC_CONNECT", "MRC_LOCKSTEP"):
+        for k in ("MRC_ROBOT", "MRC_GROUP", "MRC_CONNECT", "MRC_LOCKSTEP", "MRC_RT_PRIORITY"):
             env.pop(k, None)
         return env
 
@@ -176,7 +177,7 @@ class Study:
     # --- the study -----------------------------------------------------------------------
     def run(self) -> list[TrialEnd]:
         self.logs.mkdir(parents=True, exist_ok=True)
-        router = self._start("router", "router", "--listen", self.endpoint)
+        router = self._start("router", "router", "--listen", self.endpoint, *self._rt())
         bus = self._open_bus_when_up(router)
         try:
             bus.watch_alive("mrc/*/alive/*", self._on_alive)
@@ -216,11 +217,18 @@ class Study:
                 time.sleep(0.1)
         raise ExperimentError(f"router at {self.endpoint} not reachable: {last}")
 
+    def _rt(self) -> list[str]:
+        """Real time only: a lockstep tick is a chain of hand-offs, which SCHED_FIFO slows."""
+        if self.s.lockstep or not self.s.rt_priority:
+            return []
+        return ["--rt-priority", str(self.s.rt_priority)]
+
     def _round(self, bus: ZenohBus, j: int, trials: list[TrialSpec], keep: list[Child]) -> None:
         group = f"round{j + 1}"
         robots = [t.robot for t in trials]
         common = ["--group", group, *[a for r in robots for a in ("--robot", r)]]
         mode = ["--lockstep"] if self.s.lockstep else ["--realtime"]
+        rt = self._rt()
         self.on_status(f"round {j + 1}/{len(self.plan.rounds)}: starting services")
         course = ["--course", self.s.course]
         sim = self._start(
@@ -228,6 +236,7 @@ class Study:
             "simulator",
             *common,
             *mode,
+            *rt,
             *course,
             "--await-runs",
             "--exit-when-done",
@@ -237,6 +246,7 @@ class Study:
             "controller",
             *common,
             *mode,
+            *rt,
             *course,
             *(["--force"] if self.s.force else []),
             "--await-runs",

@@ -727,6 +727,10 @@ def plan_launch(
 
     file_router = spec.services.get(spec.router)
     router_argv = [*mrc, "router", "--listen", endpoint]
+    if file_router is not None and "--rt-priority" in file_router.command[:-1]:
+        # The one setting of the file's router that the embedded one keeps: its scheduling.
+        i = file_router.command.index("--rt-priority")
+        router_argv += list(file_router.command[i : i + 2])
     if router_cfg is not None:
         router_argv += ["--config", str(router_cfg)]
     router_ready = file_router.readiness.timeout if file_router else DEFAULT_READY_TIMEOUT
