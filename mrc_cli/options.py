@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from services.bus.settings import DEFAULT_ENDPOINT, BusSettings
+from services.bus.settings import DEFAULT_ENDPOINT, BusSettings, password_var
 
 ConnectOpt = Annotated[
     list[str] | None,
@@ -75,7 +76,11 @@ def bus_settings(
     password: str | None = None,
     zenoh_config: Path | None = None,
 ) -> BusSettings:
-    """BusSettings for a client from the common options."""
+    """BusSettings for a client from the common options. A user without a password takes
+    it from MRC_PASSWORD_<USER> (the credentials file of `mrc secrets`, which a container
+    gets whole as its env_file)."""
+    if user and password is None:
+        password = os.environ.get(password_var(user)) or None
     return BusSettings(
         connect=tuple(connect) if connect else (DEFAULT_ENDPOINT,),
         user=user,

@@ -45,6 +45,11 @@ class BusSettings(BaseModel):
     config_file: Path | None = None
 
 
+def password_var(user: str) -> str:
+    """The credentials-file variable of `user`'s password (`MRC_PASSWORD_CONTROLLER`)."""
+    return "MRC_PASSWORD_" + user.upper().replace("-", "_")
+
+
 def zenoh_config(s: BusSettings) -> zenoh.Config:
     """The `zenoh.Config` for settings `s` (a base file, if given, then the settings on top)."""
     try:

@@ -14,6 +14,7 @@ import yaml
 
 from schemas.errors import ConfigError
 from schemas.topics import DEFAULT_ROBOT
+from services.bus.settings import password_var
 
 RestartKind = Literal["no", "on-failure", "always", "unless-stopped"]
 DEFAULT_READY_TIMEOUT = 30.0  # s
@@ -805,11 +806,6 @@ def plan_launch(
         watch_user=None if watch is None else watch[0],
         watch_password=None if watch is None else watch[1],
     )
-
-
-def password_var(user: str) -> str:
-    """The credentials-file variable of `user`'s password (`MRC_PASSWORD_CONTROLLER`)."""
-    return "MRC_PASSWORD_" + user.upper().replace("-", "_")
 
 
 _WATCHER = "\0watcher"  # key of the supervisor's own credentials (no service is named so)

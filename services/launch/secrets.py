@@ -13,7 +13,7 @@ from pathlib import Path
 import zenoh
 
 from schemas.errors import ConfigError
-from services.launch.compose import password_var
+from services.bus.settings import password_var
 
 PASSWORDS_FILE = "passwords.txt"  # `user:password` lines: the router's usrpwd dictionary_file
 ENV_FILE = "credentials.env"  # MRC_PASSWORD_<USER>=...: what `mrc up --secure` hands out

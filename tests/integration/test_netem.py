@@ -87,11 +87,10 @@ def _no_contact(col: Collector, what: str, upright: bool = True) -> float:
 
 def _rest_deadline(cfg: Config, v0: float) -> float:
     """Stick timeout, the link's delay, then the released reference decays with C_v/M0 (no
-    wall in sight) from v0 to 5 mm/s; plus an allowance for this two-core machine: under the
-    full suite's load the real-time servo has been seen to creep at a few mm/s for seconds
-    before it settles (an open defect of the real-time servo near zero speed)."""
+    wall in sight) from v0 to 5 mm/s; plus 1.5 s for the servo's tracking lag and this
+    two-core machine's load (measured: 0.2 s over the closed form, alone)."""
     decay = cfg.robot.mass0 / cfg.reference.c_v * math.log(v0 / 0.005)
-    return cfg.timing.stick_timeout + DELAY + decay + 8.0
+    return cfg.timing.stick_timeout + DELAY + decay + 1.5
 
 
 def test_impaired_stick_link_never_collides_and_a_dead_link_brings_the_robot_to_rest(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import textwrap
@@ -9,14 +10,23 @@ from pathlib import Path
 
 import pytest
 import yaml
+import zenoh
 from typer.testing import CliRunner
 
 from mrc_cli import commands  # noqa: F401  (registers the commands)
 from mrc_cli.app import app
+from mrc_cli.options import bus_settings
 from schemas.errors import ConfigError
+from services.bus.settings import password_var
 from services.launch import load_compose, parse_compose, plan_launch
-from services.launch.compose import password_var, read_env_file
-from services.launch.secrets import acl_users, make_secrets, read_passwords
+from services.launch.compose import read_env_file
+from services.launch.secrets import (
+    ENV_FILE,
+    PASSWORDS_FILE,
+    acl_users,
+    make_secrets,
+    read_passwords,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 SHIPPED = REPO / "deploy" / "router-secure.json5"
@@ -214,3 +224,41 @@ def test_every_shipped_service_has_a_user_in_the_shipped_acl(tmp_path: Path) -> 
     services = {spec.secure_users.get(n, n) for n in spec.services if n != spec.router}
     assert services <= users
     assert spec.secure_watcher in users
+
+
+def test_docker_secure_overlay_logs_every_service_in_as_an_acl_user() -> None:
+    """deploy/compose.secure.yaml over compose.yaml: every service but the router gets the
+    credentials file and a user the ACL names; the router reads the shipped ACL with its
+    password file where the config looks for it (relative to the router's working dir)."""
+    base = yaml.safe_load((REPO / "deploy" / "compose.yaml").read_text())
+    over = yaml.safe_load((REPO / "deploy" / "compose.secure.yaml").read_text())
+    users = set(acl_users(SHIPPED))
+    services = set(base["services"]) - {"router"}
+    assert set(over["services"]) - {"router"} == services
+    for name in services:
+        s = over["services"][name]
+        assert s["env_file"] == ["./secrets/" + ENV_FILE]
+        assert s["environment"]["MRC_USER"] == name
+        assert name in users
+    router = over["services"]["router"]
+    argv = router["command"]
+    config_in = argv[argv.index("--config") + 1]
+    mounts = dict(v.removesuffix(":ro").split(":", 1)[::-1] for v in router["volumes"])
+    assert mounts[config_in] == "./" + SHIPPED.name
+    dictionary = _dictionary_path(SHIPPED)
+    assert mounts[f"{router['working_dir']}/{dictionary}"] == "./secrets/" + PASSWORDS_FILE
+
+
+def _dictionary_path(config: Path) -> str:
+    conf = zenoh.Config.from_file(str(config))
+    return str(json.loads(conf.get_json("transport/auth/usrpwd/dictionary_file")))
+
+
+def test_a_user_without_a_password_takes_its_credentials_variable(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setenv(password_var("controller"), "s3cret")
+    assert bus_settings(None, "controller").password == "s3cret"
+    assert bus_settings(None, "controller", "given").password == "given"
+    assert bus_settings(None, "stick").password is None
+    assert bus_settings(None, None).password is None
