@@ -1,11 +1,12 @@
 """mcap's Writer with a message path that packs a Message record in one struct call.
 
 The library's add_message builds a Message dataclass and writes it field by field (seven
-struct calls and three seeks per message): two thirds of the recorder's time per message.
-This does the same bookkeeping (statistics, chunk times, message index) and writes the same
-bytes; tests/unit/test_fast_mcap.py checks files byte for byte against the library's path.
-It reaches into the Writer's private state, so it is used only with the mcap versions it
-knows (the layout of the chunked Writer in mcap 1.x); any other falls back to the library.
+struct calls and three seeks per message), and each chunk's message index takes two struct
+calls per message: together two thirds of the recorder's time per message. This does the
+same bookkeeping (statistics, chunk times, message index) and writes the same bytes;
+tests/unit/test_fast_mcap.py checks files byte for byte against the library's path. It
+reaches into the Writer's private state, so it is used only with the mcap versions it knows
+(the layout of the chunked Writer in mcap 1.x); any other falls back to the library.
 """
 
 from __future__ import annotations
@@ -19,6 +20,19 @@ from mcap.writer import Writer
 _MESSAGE = 0x05  # mcap Opcode.MESSAGE
 _HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish
 _FIELDS = 2 + 4 + 8 + 8  # channel id, sequence, log time, publish time
+
+
+_INDEX = 0x07  # mcap Opcode.MESSAGE_INDEX
+
+
+class _Index(MessageIndex):
+    """A chunk's message index written in one struct call (the library: two per message)."""
+
+    def write(self, stream: Any) -> None:
+        n = len(self.records)
+        flat = [v for pair in self.records for v in pair]
+        body = struct.pack(f"<HI{2 * n}Q", self.channel_id, 16 * n, *flat)
+        stream.write(struct.pack("<BQ", _INDEX, len(body)) + body)
 
 
 def _knows(w: Writer) -> bool:
@@ -59,7 +73,7 @@ class FastWriter(Writer):
         cb.message_end_time = max(cb.message_end_time, log_time)
         index = cb.message_indices.get(channel_id)
         if index is None:
-            index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            index = cb.message_indices[channel_id] = _Index(channel_id=channel_id, records=[])
         buf = cb.record_writer._buffer
         index.records.append((log_time, buf.tell()))
         cb.num_messages += 1
