@@ -52,10 +52,9 @@ class Bus(Protocol):
 
     def put(self, key: str, payload: bytes) -> None: ...
 
-    def subscribe(self, key_expr: str, callback: Callback, *, ordered: bool = True) -> Handle:
+    def subscribe(self, key_expr: str, callback: Callback) -> Handle:
         """`callback(key, payload)` for each sample, in arrival order with the session's other
-        callbacks; `ordered=False` runs it on a thread of its own, unordered with the others
-        (for a callback that only timestamps and queues, like the recorder's: faster)."""
+        callbacks (for many samples that need no answer, `polled` is cheaper)."""
         ...
 
     def heard(self, key_expr: str, capacity: int) -> Heard:

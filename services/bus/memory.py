@@ -139,7 +139,7 @@ class MemoryBus:
             if p in self.polls:
                 self.polls.remove(p)
 
-    def subscribe(self, key_expr: str, callback: Callback, *, ordered: bool = True) -> _Sub:
+    def subscribe(self, key_expr: str, callback: Callback) -> _Sub:
         sub = _Sub(key_expr, callback, self)
         with self._lock:
             self.subs.append(sub)

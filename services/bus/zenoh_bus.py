@@ -130,17 +130,14 @@ class ZenohBus:
     def put(self, key: str, payload: bytes) -> None:
         self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
-    def subscribe(self, key_expr: str, callback: Callback, *, ordered: bool = True) -> _Handle:
+    def subscribe(self, key_expr: str, callback: Callback) -> _Handle:
         def on_sample(sample: zenoh.Sample) -> None:
             try:
                 callback(str(sample.key_expr), sample.payload.to_bytes())
             except Exception:  # a callback's bug must not stop the receive task
                 log.exception("subscriber callback on %s failed", sample.key_expr)
 
-        # Unordered: zenoh-python's own callback thread for this subscriber, fed from a queue
-        # filled without the GIL — the fastest intake, for callbacks that only enqueue.
-        handler = self._direct(on_sample) if ordered else on_sample
-        return _Handle(self.session.declare_subscriber(key_expr, handler))
+        return _Handle(self.session.declare_subscriber(key_expr, self._direct(on_sample)))
 
     def heard(self, key_expr: str, capacity: int) -> _Heard:
         return _Heard(self.session, key_expr, capacity)
