@@ -3,7 +3,7 @@ motor driver, controller).
 
 Under Linux's default scheduler a 1 kHz loop that shares two cores with five other
 processes wakes late by milliseconds; under SCHED_FIFO it runs as soon as it is runnable
-(`mrc bench loop`: period jitter p99 2.1 → 0.24 ms, misses 1,010 → 3 per 10,000). Lockstep
+(`mrc bench loop`: period jitter p99 2.1 → 0.26 ms, misses 940 → 14 per 10,000). Lockstep
 gains nothing (its tick is a chain of hand-offs, not a deadline) and runs slower, so only
 real-time runs should ask for it.
 

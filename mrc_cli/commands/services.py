@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Protocol
 
 import typer
 
@@ -22,7 +22,7 @@ from mrc_cli.options import (
 from schemas.config import load_config
 from schemas.messages import Condition
 from services.bus import open_bus
-from services.runner import NodeSettings, run_node
+from services.runner import Node, NodeSettings, StopFlag, run_node
 
 CourseOpt = Annotated[
     str, typer.Option("--course", envvar="MRC_COURSE", help="course name or file")
@@ -34,22 +34,32 @@ AwaitOpt = Annotated[
 ]
 
 
-def _node(
-    name: str,
+class _Runnable(Protocol):
+    name: str
+
+    def setup(self, node: Node) -> None: ...
+
+    def run(self, node: Node, stop: StopFlag) -> None: ...
+
+
+def _serve(
+    svc: _Runnable,
     group: str,
     connect: list[str] | None,
     user: str | None,
     pw: str | None,
-    serves: tuple[str, ...] = (),
+    robots: tuple[str, ...],
     rt_priority: int = 0,
-) -> NodeSettings:
-    return NodeSettings(
-        name=name,
+) -> None:
+    """Run `svc` as its own node until SIGINT/SIGTERM or its work is done."""
+    settings = NodeSettings(
+        name=svc.name,
         robot=group,
-        serves=serves,
+        serves=robots,
         bus=bus_settings(connect, user, pw),
         rt_priority=rt_priority,
     )
+    run_node(svc.name, settings, open_bus, svc.setup, svc.run)
 
 
 def _robots(robots: list[str] | None) -> tuple[str, ...]:
@@ -97,13 +107,7 @@ def simulator(
         ),
         load_config(config),
     )
-    run_node(
-        svc.name,
-        _node(svc.name, g, connect, user, password, robots, rt_priority),
-        open_bus,
-        svc.setup,
-        svc.run,
-    )
+    _serve(svc, g, connect, user, password, robots, rt_priority)
 
 
 @app.command()
@@ -155,13 +159,7 @@ def controller(
         ),
         cfg,
     )
-    run_node(
-        svc.name,
-        _node(svc.name, g, connect, user, password, robots, rt_priority),
-        open_bus,
-        svc.setup,
-        svc.run,
-    )
+    _serve(svc, g, connect, user, password, robots, rt_priority)
 
 
 @app.command()
@@ -198,9 +196,7 @@ def stick(
         ),
         load_config(config),
     )
-    run_node(
-        svc.name, _node(svc.name, g, connect, user, password, robots), open_bus, svc.setup, svc.run
-    )
+    _serve(svc, g, connect, user, password, robots)
 
 
 @app.command()
@@ -236,6 +232,4 @@ def safety(
     svc = SafetyMonitor(
         SafetySettings(robots=robots, stale_timeout=stale_timeout, stale=stale), load_config(config)
     )
-    run_node(
-        svc.name, _node(svc.name, g, connect, user, password, robots), open_bus, svc.setup, svc.run
-    )
+    _serve(svc, g, connect, user, password, robots)

@@ -49,22 +49,6 @@ class _Token:
 
 
 @dataclass
-class _Heard:
-    key_expr: str
-    keys: collections.deque[str]
-    bus: MemoryBus
-
-    def drain(self) -> list[str]:
-        with self.bus._lock:
-            out = list(self.keys)
-            self.keys.clear()
-        return out
-
-    def close(self) -> None:
-        self.bus._remove_heard(self)
-
-
-@dataclass
 class _Polled:
     key_expr: str
     samples: collections.deque[tuple[str, bytes]]
@@ -77,6 +61,19 @@ class _Polled:
 
     def close(self) -> None:
         self.bus._remove_polled(self)
+
+
+@dataclass
+class _Heard:
+    """Which keys were heard: the keys of a polled subscription's samples."""
+
+    polled: _Polled
+
+    def drain(self) -> list[str]:
+        return [k for k, _ in self.polled.drain(len(self.polled.samples))]
+
+    def close(self) -> None:
+        self.polled.close()
 
 
 @dataclass
@@ -96,7 +93,6 @@ class MemoryBus:
     """Delivers each put to every matching subscriber, in the caller's thread."""
 
     subs: list[_Sub] = field(default_factory=list)
-    heards: list[_Heard] = field(default_factory=list)
     polls: list[_Polled] = field(default_factory=list)
     watches: list[_Watch] = field(default_factory=list)
     tokens: dict[str, int] = field(default_factory=dict)
@@ -108,9 +104,6 @@ class MemoryBus:
     def put(self, key: str, payload: bytes) -> None:
         with self._lock:
             targets = [s for s in self.subs if matches(s.key_expr, key)]
-            for h in self.heards:
-                if matches(h.key_expr, key):
-                    h.keys.append(key)
             for p in self.polls:
                 if matches(p.key_expr, key):
                     p.samples.append((key, bytes(payload)))
@@ -118,15 +111,7 @@ class MemoryBus:
             s.callback(key, bytes(payload))
 
     def heard(self, key_expr: str, capacity: int) -> _Heard:
-        h = _Heard(key_expr, collections.deque(maxlen=capacity), self)
-        with self._lock:
-            self.heards.append(h)
-        return h
-
-    def _remove_heard(self, h: _Heard) -> None:
-        with self._lock:
-            if h in self.heards:
-                self.heards.remove(h)
+        return _Heard(self.polled(key_expr, capacity))
 
     def polled(self, key_expr: str, capacity: int) -> _Polled:
         p = _Polled(key_expr, collections.deque(maxlen=capacity), self)

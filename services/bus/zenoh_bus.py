@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -29,32 +30,15 @@ class _Handle:
             self._obj = None
 
 
-class _Heard(_Handle):
+class _Ring(_Handle):
     """A subscriber on a ring channel: Zenoh keeps the newest samples, nothing runs per
-    sample in Python; `drain` takes what is there."""
+    sample in Python; a thread of ours takes them."""
 
     def __init__(self, session: zenoh.Session, key_expr: str, capacity: int) -> None:
         super().__init__(session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity)))
 
-    def drain(self) -> list[str]:
-        out: list[str] = []
-        sub = self._obj
-        while isinstance(sub, zenoh.Subscriber):
-            sample = sub.try_recv()
-            if sample is None:
-                break
-            out.append(str(sample.key_expr))
-        return out
-
-
-class _Polled(_Handle):
-    """A subscriber on a ring channel whose samples a thread of ours takes in batches."""
-
-    def __init__(self, session: zenoh.Session, key_expr: str, capacity: int) -> None:
-        super().__init__(session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity)))
-
-    def drain(self, limit: int) -> list[tuple[str, bytes]]:
-        out: list[tuple[str, bytes]] = []
+    def _take(self, limit: int) -> list[zenoh.Sample]:
+        out: list[zenoh.Sample] = []
         sub = self._obj
         if not isinstance(sub, zenoh.Subscriber):
             return out
@@ -62,8 +46,20 @@ class _Polled(_Handle):
             sample = sub.try_recv()
             if sample is None:
                 break
-            out.append((str(sample.key_expr), sample.payload.to_bytes()))
+            out.append(sample)
         return out
+
+
+class _Polled(_Ring):
+    def drain(self, limit: int) -> list[tuple[str, bytes]]:
+        return [(str(s.key_expr), s.payload.to_bytes()) for s in self._take(limit)]
+
+
+class _Heard(_Ring):
+    """Which keys were heard: no payload is copied."""
+
+    def drain(self) -> list[str]:
+        return [str(s.key_expr) for s in self._take(sys.maxsize)]
 
 
 class _Publisher:

@@ -18,11 +18,9 @@ from mcap.records import MessageIndex
 from mcap.writer import Writer
 
 _MESSAGE = 0x05  # mcap Opcode.MESSAGE
+_INDEX = 0x07  # mcap Opcode.MESSAGE_INDEX
 _HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish
 _FIELDS = 2 + 4 + 8 + 8  # channel id, sequence, log time, publish time
-
-
-_INDEX = 0x07  # mcap Opcode.MESSAGE_INDEX
 
 
 class _Index(MessageIndex):
