@@ -18,11 +18,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from schemas.config import Config
-from services.controller.stack import ControllerBatch, ControlStep
+from services.controller.core import ControllerBatch, ControlStep
+from services.operator.batch import Operators, operator_number
 from services.simulator.carried_object import ObjectState
+from services.simulator.core import SimulatorBatch, TruthRows
 from services.simulator.plant import PlantState
-from services.simulator.stack import SimulatorBatch, TruthRows
-from services.stick.node import Operators, operator_number
 from services.trial import TrialSpec
 
 TruthSink = Callable[[int, float, TruthRows], None]

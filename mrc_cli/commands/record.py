@@ -18,7 +18,7 @@ from mrc_cli.options import (
 )
 from services.bus import open_bus
 from services.recorder.node import Recorder, RecorderSettings
-from services.recorder.router import DEFAULT_MAX_BYTES, DEFAULT_MAX_SECONDS
+from services.recorder.routing import DEFAULT_MAX_BYTES, DEFAULT_MAX_SECONDS
 from services.runner import NodeSettings, run_service
 
 

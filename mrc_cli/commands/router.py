@@ -9,8 +9,8 @@ import typer
 
 from mrc_cli.app import app, handles_errors, setup_logging
 from mrc_cli.options import RtPriorityOpt
+from services.embedded_router import start_router
 from services.priority import realtime
-from services.router import start_router
 from services.runner import StopFlag
 
 

@@ -224,7 +224,7 @@ def safety(
     verbose: VerboseOpt = False,
 ) -> None:
     """Watch every robot: collisions, tumbles, slips, stale topics, lost services; e-stop."""
-    from services.safety.monitor import SafetyMonitor, SafetySettings
+    from services.safety.node import SafetyMonitor, SafetySettings
 
     setup_logging(verbose)
     robots = _robots(robot) if robot else ()

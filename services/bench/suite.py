@@ -9,13 +9,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from services.bench.batch import run_batch
 from services.bench.latency import run_latency
 from services.bench.lockstep import DistributedTrial, run_lockstep
 from services.bench.loop import run_loop
 from services.bench.machine import Machine, machine
 from services.bench.recorder import RATES, run_recorder
 from services.bench.report import run_report
+from services.bench.steps import run_batch
 from services.bench.study import run_study
 
 TARGETS = ("latency", "loop", "lockstep", "batch", "recorder", "study", "report")

@@ -30,7 +30,7 @@ from schemas.messages import (
     SafetyEvent,
     StickInput,
 )
-from services.controller.stack import ControllerBatch, ControlStep, elapsed
+from services.controller.core import ControllerBatch, ControlStep, elapsed
 from services.runner import Node, StopFlag, TopicPublisher
 
 

@@ -22,7 +22,7 @@ from schemas.messages import Condition, TruthState
 from services.inprocess import run_inprocess
 from services.operator.profiles import NUMBERS
 from services.safety.rules import SafetyRules
-from services.simulator.stack import TruthRows
+from services.simulator.core import TruthRows
 from services.trial import TrialSpec
 
 CONDITIONS: tuple[Condition, ...] = ("a1", "a2", "a3", "a4")

@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from schemas.errors import MrcError
 from schemas.topics import ALL_KEYS
 from services.bus.base import Polled
-from services.recorder.router import (
+from services.recorder.routing import (
     DEFAULT_MAX_BYTES,
     DEFAULT_MAX_SECONDS,
     FileCallback,

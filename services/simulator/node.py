@@ -24,10 +24,10 @@ from schemas.messages import (
     SafetyEvent,
     TruthState,
 )
-from services.lockstep import LockstepError, LockstepMaster
+from services.lockstep_clock import LockstepError, LockstepMaster
 from services.runner import Node, StopFlag, TopicPublisher, sleep_until
+from services.simulator.core import SimulatorBatch, TruthRows
 from services.simulator.plant import wheel_speeds
-from services.simulator.stack import SimulatorBatch, TruthRows
 from services.trial import TrialSpec
 
 

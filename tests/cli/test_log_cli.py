@@ -12,7 +12,7 @@ from mrc_cli import commands  # noqa: F401  (registers the commands)
 from mrc_cli.app import app
 from schemas import messages as m
 from schemas.codec import encode
-from services.recorder.router import Routing, RoutingOptions
+from services.recorder.routing import Routing, RoutingOptions
 
 runner = CliRunner()
 

@@ -23,9 +23,9 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from schemas.config import Config
 from schemas.course import load_course_text
 from schemas.messages import MotorCommand
-from services.controller.stack import ControllerBatch
+from services.controller.core import ControllerBatch
 from services.ports import free_port
-from services.simulator.stack import SimulatorBatch
+from services.simulator.core import SimulatorBatch
 from tests.support.faults import Truths, check_alive, latest_truth, mrc_cli, router_on
 from tests.support.procs import Proc, mrc, wait_until
 from tests.support.trials import (

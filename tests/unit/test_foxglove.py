@@ -16,7 +16,7 @@ from schemas.codec import encode
 from schemas.config import Config
 from schemas.course import course_path, load_course
 from services.recorder import foxglove as fx
-from services.recorder.router import Routing, RoutingOptions
+from services.recorder.routing import Routing, RoutingOptions
 
 SCENE = jsonschema.Draft202012Validator(fx.SCENE_UPDATE_SCHEMA)
 TF = jsonschema.Draft202012Validator(fx.FRAME_TRANSFORM_SCHEMA)

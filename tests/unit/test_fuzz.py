@@ -21,7 +21,7 @@ from schemas.course import course_from_data, course_path, load_course_text
 from schemas.errors import ConfigError, CourseError, DecodeError
 from schemas.messages import CONDITIONS, StickInput
 from schemas.topics import TOPICS
-from services.controller.stack import ControllerBatch
+from services.controller.core import ControllerBatch
 
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 NAMES = sorted(TOPICS)

@@ -9,7 +9,7 @@ import pytest
 
 from schemas.config import Config
 from services.inprocess import TrialOutcome, run_inprocess
-from services.simulator.stack import TruthRows
+from services.simulator.core import TruthRows
 from services.trial import TrialSpec
 from tests.support.trials import GOAL_X, HALF_WIDTH, SHORT_COURSE, TIME_LIMIT, short_spec
 

@@ -1,6 +1,6 @@
 """Real time on a busy machine, in process: readings the controller misses, stalls of tens of
 ms, commands that reach the driver a period or two late. The controller steps on what it
-gets (services.controller.stack.elapsed, as the real-time node does): the carried object
+gets (services.controller.core.elapsed, as the real-time node does): the carried object
 must neither slide nor topple, as it does not when every reading comes on time."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import pytest
 
 from schemas.config import Config
 from schemas.course import course_path, load_course_text
-from services.controller.stack import ControllerBatch, elapsed
-from services.simulator.stack import SimulatorBatch
+from services.controller.core import ControllerBatch, elapsed
+from services.simulator.core import SimulatorBatch
 
 
 @dataclass(frozen=True)

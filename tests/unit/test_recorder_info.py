@@ -12,7 +12,7 @@ from schemas.codec import encode
 from schemas.course import course_path
 from schemas.errors import LogError
 from services.recorder.info import format_info, info_json, log_info
-from services.recorder.router import Routing, RoutingOptions
+from services.recorder.routing import Routing, RoutingOptions
 
 MS = 1_000_000
 

@@ -10,7 +10,7 @@ from schemas import messages as m
 from schemas.codec import encode
 from schemas.errors import LogError, UnknownTopicError
 from services.bus import MemoryBus, Queued
-from services.recorder.router import Routing, RoutingOptions
+from services.recorder.routing import Routing, RoutingOptions
 from services.replay import replay, topic_filter
 
 MS = 1_000_000

@@ -14,7 +14,7 @@ from schemas import messages as m
 from schemas.codec import encode
 from schemas.config import Config
 from schemas.course import course_path
-from services.recorder.router import Routing, RoutingOptions, parse_head, safe_stem
+from services.recorder.routing import Routing, RoutingOptions, parse_head, safe_stem
 
 COURSE_TEXT = course_path("corridor").read_text()
 
