@@ -10,6 +10,10 @@ StickInput payloads on `mrc/bench/stick` at a target rate; a rate passes when
 - it finished within max(1.5 s, 10% of the window) after the publisher stopped (bare: its
   last message; recorder: the last growth of its file, which it flushes every 0.5 s).
 Rates rise until one fails.
+
+Beside the rates, the cost of one message in the recorder's own thread, in process: the
+whole of `Routing.handle` (validation against the key's model, seq bookkeeping, the MCAP
+record) and the validation alone, per message over a batch of stick payloads.
 """
 
 from __future__ import annotations
@@ -21,10 +25,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from schemas.codec import decode_as, encode
+from schemas.messages import StickInput
 from schemas.topics import key
 from services.bench.procs import BenchError, Proc, Procs, last_json, procs, wait_for
 from services.bench.stats import Spread, spread
 from services.recorder.info import log_info
+from services.recorder.routing import Routing, RoutingOptions
 
 ROBOT = "bench"
 _PEAK = re.compile(r"writer took at most (\d+) message")
@@ -58,6 +65,8 @@ class RecorderResult:
     bare_max_rate: Spread  # msg/s, highest passing rate per repeat
     recorder_max_rate: Spread
     fraction: Spread  # recorder / bare, per repeat
+    handle_us: Spread  # µs per message through Routing.handle, in process
+    validate_us: Spread  # µs per message of the schema validation alone
     trials: list[RateTrial] = field(default_factory=list)
     target: str = "at least 50% of the bare subscriber and at least 50,000 msg/s"
 
@@ -147,6 +156,32 @@ def _verdict(
     return RateTrial(who, rate, sent, achieved, received, gaps, drain, ok)
 
 
+def per_message(workdir: Path, n: int = 100_000, repeats: int = 3) -> tuple[Spread, Spread]:
+    """µs per message of Routing.handle and of validation alone, over `n` stick payloads."""
+    k = key("stick", ROBOT)
+    payloads = [
+        encode(StickInput(seq=i, t=i * 0.001, left=0.25, right=-0.5, source="bench"))
+        for i in range(n)
+    ]
+    handle, validate = [], []
+    for r in range(repeats):
+        routing = Routing(RoutingOptions(out=workdir / f"handle-{r + 1}"))
+        t0 = time.perf_counter()
+        for i, p in enumerate(payloads):
+            routing.handle(i, k, p)
+        t1 = time.perf_counter()
+        routing.close_all()
+        if routing.totals.rejected or routing.totals.received.get("stick") != n:
+            raise BenchError(f"Routing.handle: {routing.totals} for {n} valid payloads")
+        t2 = time.perf_counter()
+        for p in payloads:
+            decode_as(StickInput, p, k)
+        t3 = time.perf_counter()
+        handle.append((t1 - t0) / n * 1e6)
+        validate.append((t3 - t2) / n * 1e6)
+    return spread(handle), spread(validate)
+
+
 def run_recorder(
     workdir: Path, seconds: float = 10.0, repeats: int = 1, rates: Sequence[float] = RATES
 ) -> RecorderResult:
@@ -168,11 +203,14 @@ def run_recorder(
         rec / bare if bare > 0 else float("nan")
         for rec, bare in zip(best["recorder"], best["bare"], strict=True)
     ]
+    handle_us, validate_us = per_message(workdir, repeats=max(3, repeats))
     return RecorderResult(
         seconds=seconds,
         repeats=repeats,
         bare_max_rate=spread(best["bare"]),
         recorder_max_rate=spread(best["recorder"]),
         fraction=spread(frac),
+        handle_us=handle_us,
+        validate_us=validate_us,
         trials=trials,
     )

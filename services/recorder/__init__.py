@@ -1,7 +1,7 @@
 """The recorder: every `mrc/**` message into MCAP logs, one file per trial; log tools."""
 
 from services.recorder.gaps import SeqEvent, SeqTracker, count_gaps
-from services.recorder.routing import Routing, RoutingOptions, parse_head
+from services.recorder.routing import Routing, RoutingOptions
 from services.recorder.writer import LIBRARY, FileStats, LogWriter
 
 __all__ = [
@@ -13,5 +13,4 @@ __all__ = [
     "SeqEvent",
     "SeqTracker",
     "count_gaps",
-    "parse_head",
 ]

@@ -1,11 +1,10 @@
 """Which file each message goes to: a robot's trial file between its run `start` and `end`,
-else the rolling file; plus the cheap per-message work (seq, t, type check, gaps)."""
+else the rolling file; plus the per-message work (validation against the key's model, gaps)."""
 
 from __future__ import annotations
 
 import json
 import logging
-import math
 import re
 import time
 from collections.abc import Callable
@@ -17,7 +16,7 @@ from schemas import messages as m
 from schemas.codec import decode_as
 from schemas.config import config_from_data
 from schemas.course import Course, load_course_text
-from schemas.errors import LogError, MrcError, UnknownTopicError
+from schemas.errors import DecodeError, LogError, MrcError, UnknownTopicError
 from schemas.topics import parse_key
 from services.recorder import foxglove as fx
 from services.recorder.gaps import SeqEvent, SeqTracker
@@ -31,41 +30,17 @@ DEFAULT_MAX_SECONDS = 600.0
 DEFAULT_BODY_RADIUS = 0.11  # m, used when a start event's config cannot be read
 LOG_FIRST = 10  # log each kind of trouble this many times per key, then every 1000th
 
-# pydantic writes `seq` and `t` first: match them at the start without parsing the rest.
-_HEAD = re.compile(
-    rb'\s*\{\s*"seq"\s*:\s*(\d+)\s*,\s*"t"\s*:\s*(-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?)\s*[,}]'
-)
-
-
-def parse_head(payload: bytes) -> tuple[int, float] | None:
-    """(seq, t) of a JSON message, or None if it is not an object with an int seq ≥ 0 and a
-    finite number t. A regex on the usual layout, json.loads otherwise."""
-    mt = _HEAD.match(payload)
-    if mt is not None:
-        return int(mt.group(1)), float(mt.group(2))
-    try:
-        d = json.loads(payload)
-    except (ValueError, UnicodeDecodeError):
-        return None
-    if not isinstance(d, dict):
-        return None
-    seq, t = d.get("seq"), d.get("t")
-    if type(seq) is not int or seq < 0:  # bool is not an int here
-        return None
-    if not isinstance(t, int | float) or isinstance(t, bool) or not math.isfinite(t):
-        return None
-    return seq, float(t)
+U64_NS = 2**64 - 1  # MCAP times are unsigned 64-bit ns
 
 
 @dataclass(frozen=True)
 class KeyInfo:
-    """What the recorder needs about a key: robot, topic name, model and the byte markers of
-    the model's required fields (a cheap check that the payload is of the key's type)."""
+    """What the recorder needs about a key: robot, topic name and the model its payloads
+    must validate against."""
 
     robot: str
     name: str
     model: type[m.Message]
-    markers: tuple[bytes, ...]
 
 
 def key_info(key: str) -> KeyInfo | None:
@@ -74,12 +49,15 @@ def key_info(key: str) -> KeyInfo | None:
         robot, topic = parse_key(key)
     except UnknownTopicError:
         return None
-    markers = tuple(
-        f'"{name}"'.encode()
-        for name, f in topic.model.model_fields.items()
-        if f.is_required() and name not in ("seq", "t")
-    )
-    return KeyInfo(robot, topic.name, topic.model, markers)
+    return KeyInfo(robot, topic.name, topic.model)
+
+
+def publish_ns(t: float) -> int:
+    """MCAP publish time of a message's run time `t` (s): 0 before the run, capped at the
+    largest time MCAP can hold."""
+    if t <= 0.0:
+        return 0
+    return min(round(t * 1e9), U64_NS) if t < 1.8e10 else U64_NS
 
 
 def safe_stem(run_id: str) -> str:
@@ -185,55 +163,51 @@ class Routing:
             return info
 
     def handle(self, log_ns: int, key: str, payload: bytes) -> None:
-        """Route and write one message received at `log_ns` (ns since the epoch)."""
+        """Validate, route and write one message received at `log_ns` (ns since the epoch).
+        A payload that is not valid against its key's model is counted as received and
+        rejected, with the field at fault, in the file it would have gone to."""
         info = self._info(key)
         if info is None:
             self.totals.ignored += 1
             return
         try:
-            if info.name == "run":
-                self._run(log_ns, key, info, payload)
+            try:
+                msg = decode_as(info.model, payload, key)
+            except DecodeError as exc:
+                w = self._writer_for(info.robot)
+                self._count(w, key, info)
+                self._reject(w, key, info, str(exc))
+                return
+            if isinstance(msg, m.RunEvent):
+                self._run(log_ns, key, info, payload, msg)
             else:
                 trial = self._trials.get(info.robot)
-                self._write(
-                    trial.writer if trial else self._rolling_writer(),
-                    trial,
-                    log_ns,
-                    key,
-                    info,
-                    payload,
-                )
+                self._write(trial, log_ns, key, info, payload, msg)
         except (MrcError, OSError) as exc:
             self._complain(key, "write", f"{key}: not recorded: {exc}")
 
+    def _writer_for(self, robot: str) -> LogWriter:
+        trial = self._trials.get(robot)
+        return trial.writer if trial else self._rolling_writer()
+
+    def _count(self, w: LogWriter, key: str, info: KeyInfo) -> None:
+        st, tot = w.stats, self.totals
+        st.received[key] = st.received.get(key, 0) + 1
+        tot.received[info.name] = tot.received.get(info.name, 0) + 1
+
     def _write(
         self,
-        w: LogWriter,
         trial: _Trial | None,
         log_ns: int,
         key: str,
         info: KeyInfo,
         payload: bytes,
+        msg: m.Message,
     ) -> None:
-        st = w.stats
-        st.received[key] = st.received.get(key, 0) + 1
-        tot = self.totals
-        tot.received[info.name] = tot.received.get(info.name, 0) + 1
-        head = parse_head(payload)
-        if head is None:
-            self._reject(w, key, info, "not a JSON object with seq (int >= 0) and t (finite)")
-            return
-        for mk in info.markers:
-            if mk not in payload:
-                self._reject(
-                    w,
-                    key,
-                    info,
-                    f"payload is not a {info.model.__name__} (no field {mk.decode()}); "
-                    "a key's type cannot change",
-                )
-                return
-        seq, t = head
+        w = trial.writer if trial else self._rolling_writer()
+        self._count(w, key, info)
+        st, tot = w.stats, self.totals
+        seq = msg.seq
         event, missing = self.seqs.observe(key, seq)
         if missing:
             st.gaps[key] = st.gaps.get(key, 0) + missing
@@ -244,11 +218,15 @@ class Routing:
             log.info("%s: seq back to 0: the publisher restarted", key)
         elif event is SeqEvent.BACKWARDS:
             self._complain(key, "backwards", f"{key}: seq {seq} repeats or goes back")
-        publish_ns = round(t * 1e9) if t > 0.0 else 0
-        w.message(w.channel(key, info.model), log_ns, payload, publish_ns, seq)
+        pub_ns = publish_ns(msg.t)
+        w.message(w.channel(key, info.model), log_ns, payload, pub_ns, seq)
         self._since_flush += 1
-        if trial is not None and info.name == "truth" and trial.throttle.due(log_ns, publish_ns):
-            self._pose(trial, log_ns, publish_ns, payload)
+        if (
+            trial is not None
+            and isinstance(msg, m.TruthState)
+            and trial.throttle.due(log_ns, pub_ns)
+        ):
+            self._pose(trial, log_ns, pub_ns, msg)
 
     def _reject(self, w: LogWriter, key: str, info: KeyInfo, why: str) -> None:
         w.stats.rejected[key] = w.stats.rejected.get(key, 0) + 1
@@ -262,17 +240,10 @@ class Routing:
 
     # -- trials
 
-    def _run(self, log_ns: int, key: str, info: KeyInfo, payload: bytes) -> None:
+    def _run(
+        self, log_ns: int, key: str, info: KeyInfo, payload: bytes, run: m.RunEvent
+    ) -> None:
         trial = self._trials.get(info.robot)
-        try:
-            run = decode_as(m.RunEvent, payload, key)
-        except MrcError as exc:
-            w = trial.writer if trial else self._rolling_writer()
-            st = w.stats
-            st.received[key] = st.received.get(key, 0) + 1
-            self.totals.received["run"] = self.totals.received.get("run", 0) + 1
-            self._reject(w, key, info, str(exc))
-            return
         if run.kind == "start":
             if trial is not None:
                 self._close_trial(trial, f"superseded by run {run.run_id}")
@@ -281,8 +252,7 @@ class Routing:
             log.warning(
                 "%s: end of run %s while run %s is open; kept open", key, run.run_id, trial.run_id
             )
-        w = trial.writer if trial else self._rolling_writer()
-        self._write(w, trial, log_ns, key, info, payload)
+        self._write(trial, log_ns, key, info, payload, run)
         if run.kind == "end" and trial is not None and trial.run_id == run.run_id:
             self._close_trial(trial, "end")
 
@@ -302,25 +272,21 @@ class Routing:
         if course is not None:
             cid = w.json_channel(fx.SCENE_TOPIC, fx.SCENE_SCHEMA_NAME, _SCENE_SCHEMA)
             data = json.dumps(fx.course_scene(course, log_ns)).encode()
-            w.message(cid, log_ns, data, max(round(run.t * 1e9), 0), trial.fox_seq)
+            w.message(cid, log_ns, data, publish_ns(run.t), trial.fox_seq)
             trial.fox_seq += 1
         w.flush()  # the run record and attachment reach the disk at once
         self._opened(w, f"trial {run.run_id}, robot {robot}")
         return trial
 
-    def _pose(self, trial: _Trial, log_ns: int, publish_ns: int, payload: bytes) -> None:
-        try:
-            d = json.loads(payload)
-            x, y, phi = float(d["x"]), float(d["y"]), float(d["phi"])
-        except (ValueError, KeyError, TypeError):
-            return
+    def _pose(self, trial: _Trial, log_ns: int, pub_ns: int, truth: m.TruthState) -> None:
+        x, y, phi = truth.x, truth.y, truth.phi
         w = trial.writer
         scene = w.json_channel(fx.SCENE_TOPIC, fx.SCENE_SCHEMA_NAME, _SCENE_SCHEMA)
         tf = w.json_channel(fx.TF_TOPIC, fx.TF_SCHEMA_NAME, _TF_SCHEMA)
         body = fx.robot_scene(x, y, phi, trial.radius, log_ns)
-        w.message(scene, log_ns, json.dumps(body).encode(), publish_ns, trial.fox_seq)
+        w.message(scene, log_ns, json.dumps(body).encode(), pub_ns, trial.fox_seq)
         tr = fx.frame_transform(x, y, phi, log_ns)
-        w.message(tf, log_ns, json.dumps(tr).encode(), publish_ns, trial.fox_seq)
+        w.message(tf, log_ns, json.dumps(tr).encode(), pub_ns, trial.fox_seq)
         trial.fox_seq += 1
 
     def _close_trial(self, trial: _Trial, reason: str) -> None:
@@ -347,8 +313,7 @@ class Routing:
         info = self._info(key)
         if info is None:
             return
-        trial = self._trials.get(info.robot)
-        w = trial.writer if trial else self._rolling_writer()
+        w = self._writer_for(info.robot)
         w.stats.dropped[key] = w.stats.dropped.get(key, 0) + n
         self._complain(key, "dropped", f"{key}: the recorder dropped {n} message(s)")
 

@@ -1,5 +1,5 @@
 """Routing: per-robot trial files between run start and end, rolling files otherwise,
-cheap seq/t parsing, rejection of bad payloads, splits by size and age."""
+full validation against each key's model, rejection of bad payloads, splits by size and age."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from schemas import messages as m
 from schemas.codec import encode
 from schemas.config import Config
 from schemas.course import course_path
-from services.recorder.routing import Routing, RoutingOptions, parse_head, safe_stem
+from services.recorder.routing import Routing, RoutingOptions, safe_stem
 
 COURSE_TEXT = course_path("corridor").read_text()
 
@@ -224,22 +224,72 @@ def test_dropped_counts_go_to_the_robots_file(
     assert json.loads(rec["dropped"]) == {"mrc/r1/truth": 7}
 
 
+BAD_STICKS = [
+    # t overflows to infinity: not a finite number
+    (b'{"seq":0,"t":1e999,"left":0.1,"right":0.2}', "t"),
+    # the required fields hidden inside another object: not a StickInput
+    (b'{"seq":0,"t":0.1,"junk":{"left":"x","right":[],"deadman":null}}', "left"),
+    (b'{"seq":1,"t":0.1,"left":"0.1","right":0.2}', "left"),  # a string is not a number
+    (b'{"seq":2,"t":0.1,"left":1.5,"right":0.2}', "left"),  # beyond full deflection
+    (b'{"seq":3,"t":0.1,"left":0.1,"right":0.2,"extra":1}', "extra"),
+    (b'{"seq":true,"t":0.1,"left":0.1,"right":0.2}', "seq"),
+    (b'{"seq":-1,"t":0.1,"left":0.1,"right":0.2}', "seq"),
+    (b'{"seq":1.5,"t":0.1,"left":0.1,"right":0.2}', "seq"),
+    (b'{"seq":4,"t":NaN,"left":0.1,"right":0.2}', "t"),
+    (b"[1, 2]", "<payload>"),
+    (b"\xff\xfe", "<payload>"),
+]
+
+
+@pytest.mark.parametrize(("payload", "field"), BAD_STICKS)
+def test_every_invalid_payload_is_rejected_with_topic_and_field(
+    tmp_path: Path,
+    events: list[tuple[str, str, str]],
+    payload: bytes,
+    field: str,
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """What the channel's schema refuses is counted as rejected, never written."""
+    r = routing(tmp_path, events)
+    r.handle(1, "mrc/r1/run", run("V", "start"))
+    r.handle(2, "mrc/r1/stick", stick(0))
+    r.handle(3, "mrc/r1/stick", payload)
+    r.close_all()
+    got = read(tmp_path / "V.mcap")
+    assert got["topics"]["mrc/r1/stick"] == [0]
+    rec = got["meta"]["mrc.recorder"]
+    assert json.loads(rec["rejected"]) == {"mrc/r1/stick": 1}
+    assert json.loads(rec["received"]) == {"mrc/r1/stick": 2, "mrc/r1/run": 1}
+    assert r.totals.rejected == {"stick": 1}
+    why = [rec.getMessage() for rec in caplog.records if "rejected" in rec.getMessage()]
+    assert why, "the rejection was not logged"
+    assert "mrc/r1/stick" in why[0]
+    assert field in why[0]
+
+
 @pytest.mark.parametrize(
-    ("payload", "head"),
+    "payload",
     [
-        (b'{"seq":3,"t":0.5,"left":0}', (3, 0.5)),
-        (b'{"seq":0,"t":1e-05}', (0, 1e-05)),
-        (b'{"seq":12,"t":-2}', (12, -2.0)),
-        (b'{ "seq" : 4 , "t" : 2.5 , "x": 1}', (4, 2.5)),
-        (b'{"t": 0.25, "seq": 9}', (9, 0.25)),  # other order: json fallback
-        (b'{"seq": 1, "t": NaN}', None),
-        (b'{"seq": true, "t": 0.0}', None),
-        (b'{"seq": -1, "t": 0.0}', None),
-        (b'{"seq": 1.5, "t": 0.0}', None),
-        (b'{"seq": 1}', None),
-        (b"[1, 2]", None),
-        (b"\xff\xfe", None),
+        b'{"seq":3,"t":0.5,"left":0.1,"right":0.2}',
+        b'{ "seq" : 4 , "t" : 2.5 , "left": -1, "right": 1, "deadman": false}',
+        b'{"t": 0.25, "seq": 9, "right": 0.0, "left": 0.0, "source": "pad"}',
+        b'{"seq":12,"t":-2,"left":0,"right":0}',
+        b'{"seq":4294967301,"t":1e300,"left":0,"right":0}',  # beyond MCAP's u32 and u64 ns
     ],
 )
-def test_parse_head(payload: bytes, head: tuple[int, float] | None) -> None:
-    assert parse_head(payload) == head
+def test_every_valid_payload_is_written_as_received(
+    tmp_path: Path, events: list[tuple[str, str, str]], payload: bytes
+) -> None:
+    """Whatever the schema accepts is written byte for byte, whatever its layout."""
+    r = routing(tmp_path, events)
+    r.handle(7, "mrc/r1/stick", payload)
+    r.close_all()
+    assert r.totals.rejected == {}
+    (path,) = tmp_path.iterdir()
+    with open(path, "rb") as f:
+        ((_s, _c, msg),) = list(make_reader(f).iter_messages())
+    assert msg.data == payload
+    sent = m.StickInput.model_validate_json(payload)
+    assert msg.sequence == sent.seq % 2**32
+    ns = 0 if sent.t <= 0 else 2**64 - 1 if sent.t * 1e9 >= 2**64 else round(sent.t * 1e9)
+    assert msg.publish_time == ns
