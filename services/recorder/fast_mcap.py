@@ -5,15 +5,17 @@ struct calls and three seeks per message), and each chunk's message index takes 
 calls per message: together two thirds of the recorder's time per message. This does the
 same bookkeeping (statistics, chunk times, message index) and writes the same bytes;
 tests/unit/test_fast_mcap.py checks files byte for byte against the library's path. It
-reaches into the Writer's private state, so it is used only with the mcap versions it knows
-(the layout of the chunked Writer in mcap 1.x); any other falls back to the library.
+reaches into the Writer's private state, so it is used only with the mcap versions in TESTED
+(tests/integration/test_mcap_versions.py checks the oldest); any other takes the library's path.
 """
 
 from __future__ import annotations
 
+import logging
 import struct
 from typing import Any
 
+import mcap
 from mcap.records import MessageIndex
 from mcap.writer import Writer
 
@@ -21,6 +23,18 @@ _MESSAGE = 0x05  # mcap Opcode.MESSAGE
 _INDEX = 0x07  # mcap Opcode.MESSAGE_INDEX
 _HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish
 _FIELDS = 2 + 4 + 8 + 8  # channel id, sequence, log time, publish time
+
+# The mcap releases whose Writer internals this path was checked against, byte for byte. The
+# oldest must be pyproject's lower bound (tests/unit/test_fast_mcap.py checks that).
+TESTED = frozenset({"1.5.0", "1.6.0"})
+
+log = logging.getLogger("mrc.recorder")
+
+
+def mcap_version() -> str:
+    """The version of the mcap package imported (its own `__version__`, not the metadata of
+    whichever distribution is installed: a shadowing copy on sys.path would differ)."""
+    return str(getattr(mcap, "__version__", "unknown"))
 
 
 class _Index(MessageIndex):
@@ -50,7 +64,19 @@ class FastWriter(Writer):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self._fast = _knows(self)
+        v = mcap_version()
+        if v not in TESTED:
+            self._fast = False
+            why = f"mcap {v} is not among the tested {', '.join(sorted(TESTED))}"
+        else:
+            self._fast = _knows(self)
+            why = f"mcap {v}" if self._fast else f"mcap {v}, unchunked or unexpected internals"
+        log.debug("mcap message path: %s (%s)", "fast" if self._fast else "library's", why)
+
+    @property
+    def fast(self) -> bool:
+        """Whether add_message takes this module's path (else the library's)."""
+        return self._fast
 
     def add_message(
         self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0

@@ -3,12 +3,30 @@
 from __future__ import annotations
 
 import io
+import logging
+import re
+import tomllib
+from pathlib import Path
 
+import mcap
 import numpy as np
+import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
+from packaging.version import Version
 
-from services.recorder.fast_mcap import FastWriter
+from services.recorder.fast_mcap import TESTED, FastWriter, mcap_version
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def oldest_allowed() -> str:
+    """The lower bound of pyproject's mcap dependency."""
+    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+    spec = next(d for d in deps if re.match(r"mcap\b", d))
+    found = re.search(r">=\s*([\w.]+)", spec)
+    assert found, f"pyproject's {spec!r} has no lower bound"
+    return found.group(1)
 
 
 def _file(
@@ -23,7 +41,7 @@ def _file(
     for ch, log, data, pub, seq in messages:
         w.add_message([a, b][ch], log, data, pub, seq)
     w.add_metadata("m", {"k": "v"})
-    w.finish()
+    w.finish()  # type: ignore[no-untyped-call]
     return out.getvalue()
 
 
@@ -38,6 +56,10 @@ def _messages() -> list[tuple[int, int, bytes, int, int]]:
 
 
 def test_same_bytes_as_the_library_across_chunks_channels_and_unordered_times() -> None:
+    # Else this would compare the library with itself.
+    assert FastWriter(io.BytesIO()).fast, (
+        f"installed mcap {mcap_version()} is not in fast_mcap.TESTED: check it here, then add it"
+    )
     messages = _messages()
     fast = _file(FastWriter, messages)
     assert fast == _file(Writer, messages)
@@ -52,5 +74,29 @@ def test_same_bytes_as_the_library_across_chunks_channels_and_unordered_times() 
 
 
 def test_an_unchunked_writer_takes_the_library_path() -> None:
+    assert not FastWriter(io.BytesIO(), use_chunking=False).fast
     messages = _messages()[:50]
     assert _file(FastWriter, messages, chunked=False) == _file(Writer, messages, chunked=False)
+
+
+def test_an_untested_mcap_version_takes_the_library_path_and_writes_a_readable_file(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    monkeypatch.setattr(mcap, "__version__", "1.99.0")
+    caplog.set_level(logging.DEBUG, logger="mrc.recorder")
+    assert not FastWriter(io.BytesIO()).fast
+    assert "library's (mcap 1.99.0 is not among the tested" in caplog.text
+    messages = _messages()[:500]
+    data = _file(FastWriter, messages)
+    assert data == _file(Writer, messages)
+    reader = make_reader(io.BytesIO(data))
+    got = [(m.log_time, m.data) for _s, _c, m in reader.iter_messages(log_time_order=False)]
+    assert got == [(log, d) for _ch, log, d, _p, _seq in messages]
+
+
+def test_the_oldest_mcap_pyproject_allows_is_the_oldest_tested() -> None:
+    # tests/integration/test_mcap_versions.py runs the byte comparison on that version.
+    low = Version(oldest_allowed())
+    assert low == min(Version(v) for v in TESTED), (
+        f"pyproject allows mcap>={low}, fast_mcap.TESTED starts at {min(TESTED, key=Version)}"
+    )
