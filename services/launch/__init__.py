@@ -1,6 +1,8 @@
 """`mrc up`: the services of deploy/compose.yaml as supervised local processes."""
 
-from services.launch.compose import (
+from services.launch.compose_file import load_compose, parse_compose, parse_restart
+from services.launch.interpolation import compose_variables, interpolate
+from services.launch.plan import (
     Backoff,
     ComposeSpec,
     LaunchPlan,
@@ -9,11 +11,6 @@ from services.launch.compose import (
     Readiness,
     RestartPolicy,
     ServiceSpec,
-    compose_variables,
-    interpolate,
-    load_compose,
-    parse_compose,
-    parse_restart,
     plan_launch,
     start_order,
 )

@@ -8,7 +8,7 @@ from collections.abc import Callable
 
 from schemas.topics import alive_key, alive_wildcard, parse_alive
 from services.bus import Bus, BusSettings, Handle, open_bus
-from services.launch.compose import Readiness
+from services.launch.plan import Readiness
 
 AliveChange = Callable[[str, str, bool], None]  # (robot, service, present)
 

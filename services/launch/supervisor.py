@@ -16,7 +16,7 @@ from typing import IO, Protocol
 
 from schemas.errors import MrcError
 from services.bus import Bus, BusSettings, open_bus
-from services.launch.compose import LaunchPlan, ProcessSpec
+from services.launch.plan import LaunchPlan, ProcessSpec
 from services.launch.readiness import AliveWatcher, LineMatcher, describe
 
 SUPERVISOR = "up"  # the prefix of the supervisor's own lines

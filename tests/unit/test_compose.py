@@ -23,7 +23,8 @@ from services.launch import (
     plan_launch,
     start_order,
 )
-from services.launch.compose import parse_duration, read_env_file
+from services.launch.compose_file import parse_duration
+from services.launch.interpolation import read_env_file
 
 REPO = Path(__file__).resolve().parents[2]
 A = "\nservices: {a: {}}"  # a file's one service, after an x-mrc line
@@ -356,6 +357,94 @@ def test_bad_yaml_and_missing_file_name_the_file(tmp_path: Path) -> None:
         load_compose(bad, {})
     with pytest.raises(ConfigError, match=r"nope\.yaml: field '<file>': cannot read"):
         load_compose(tmp_path / "nope.yaml", {})
+
+
+@pytest.mark.parametrize(
+    ("text", "field", "known"),
+    [
+        ("turbo: 1\nservices: {controller: {}}", "turbo", "x-mrc"),
+        ("services: {controller: {colour: red}}", "services.controller.colour", "command"),
+        # Per-service settings live in x-mrc.services.<name>; a service's own x-mrc is refused.
+        ("services: {controller: {x-mrc: {ready_timeout: 3}}}", "services.controller.x-mrc", "tty"),
+        ("x-mrc: {turbo: 1}\nservices: {controller: {}}", "x-mrc.turbo", "stop_order"),
+        (
+            "x-mrc: {services: {controller: {ready: 1}}}\nservices: {controller: {}}",
+            "x-mrc.services.controller.ready",
+            "ready_timeout",
+        ),
+        ("x-mrc: {secure: {colour: red}}\nservices: {a: {}}", "x-mrc.secure.colour", "watcher"),
+        ("x-mrc: {backoff: {maximum: 1}}\nservices: {a: {}}", "x-mrc.backoff.maximum", "max"),
+        (
+            "services: {a: {depends_on: {b: {cond: x}}}, b: {}}",
+            "services.a.depends_on.b.cond",
+            "condition",
+        ),
+        (
+            "services: {a: {volumes: [{type: bind, source: ., target: /x, mode: ro}]}}",
+            "services.a.volumes[0].mode",
+            "read_only",
+        ),
+    ],
+)
+def test_unknown_key_is_refused_with_file_and_key_path(
+    tmp_path: Path, text: str, field: str, known: str
+) -> None:
+    path = write(tmp_path, text)
+    with pytest.raises(ConfigError) as err:
+        load_compose(path, {})
+    assert err.value.field == field
+    assert str(err.value).startswith(f"{path}: field '{field}': unknown key (known: ")
+    assert known in err.value.reason
+
+
+@pytest.mark.parametrize(
+    ("text", "field", "needle"),
+    [
+        ("x-mrc: {ready_timeout: abc}" + A, "x-mrc.ready_timeout", "not a duration: 'abc'"),
+        (
+            "x-mrc: {services: {a: {ready_timeout: abc}}}" + A,
+            "x-mrc.services.a.ready_timeout",
+            "not a duration: 'abc'",
+        ),
+        (
+            "x-mrc: {services: {a: {ready_timeout: null}}}" + A,
+            "x-mrc.services.a.ready_timeout",
+            "expected a duration",
+        ),
+        ("services: {a: {stop_grace_period: [1]}}", "services.a.stop_grace_period", "duration"),
+        ("x-mrc: {router: [r]}" + A, "x-mrc.router", "expected a string, got list"),
+        ("x-mrc: {secure: [1]}" + A, "x-mrc.secure", "expected a mapping, got list"),
+        ("x-mrc: {stop_order: a}" + A, "x-mrc.stop_order", "expected a list, got str"),
+        ("services: {a: {environment: {A: {b: 1}}}}", "services.a.environment.A", "string"),
+        ("services: {a: {environment: {1A: x}}}", "services.a.environment.1A", "variable name"),
+        ("services: {a: {depends_on: 3}}", "services.a.depends_on", "a list or a mapping, got int"),
+        ("services: {a: {depends_on: [[b]]}, b: {}}", "services.a.depends_on[0]", "string"),
+        ("services: {a: {stdin_open: maybe}}", "services.a.stdin_open", "boolean"),
+        ("services: {a: {volumes: [{type: bind, target: /x}]}}", "services.a.volumes[0]", "source"),
+        ("services: {1: {}}", "services", "keys must be strings, got 1"),
+    ],
+)
+def test_wrong_type_names_file_and_key_path(
+    tmp_path: Path, text: str, field: str, needle: str
+) -> None:
+    path = write(tmp_path, text)
+    with pytest.raises(ConfigError) as err:
+        load_compose(path, {})
+    assert err.value.field == field
+    assert str(err.value).startswith(f"{path}: field '{field}': ")
+    assert needle in err.value.reason
+
+
+def test_x_extension_keys_are_left_alone() -> None:
+    spec = spec_of(
+        """
+        x-anchor: &env {A: "1"}
+        name: demo
+        services:
+          a: {environment: *env, x-note: for humans, image: mrc, ports: ["1:1"]}
+        """
+    )
+    assert spec.services["a"].environment == {"A": "1"}
 
 
 # ------------------------------------------------------------------ planning the local run

@@ -19,7 +19,7 @@ from mrc_cli.options import bus_settings
 from schemas.errors import ConfigError
 from services.bus.settings import password_var
 from services.launch import load_compose, parse_compose, plan_launch
-from services.launch.compose import read_env_file
+from services.launch.interpolation import read_env_file
 from services.launch.secrets import (
     ENV_FILE,
     PASSWORDS_FILE,
