@@ -180,6 +180,17 @@ class RunEvent(Message):
     software: str = ""
 
 
+class RecordingEvent(Message):
+    """The recorder opened or closed a log file. `run_id` is the trial's (empty for a rolling
+    file of messages outside any trial); `path` is absolute on the recorder's machine;
+    `detail` says why (for a close: counts and the reason)."""
+
+    kind: Literal["opened", "closed"]
+    path: str
+    run_id: str = ""
+    detail: str = ""
+
+
 class ClockTick(Message):
     """Lockstep clock: tick `tick` begins at simulated time `t` (s); `dt` is the tick length (s)."""
 

@@ -52,6 +52,7 @@ _TOPICS = (
     Topic("truth", "mrc/{robot}/truth", m.TruthState, "simulator"),
     Topic("safety", "mrc/{robot}/safety", m.SafetyEvent, "safety monitor"),
     Topic("run", "mrc/{robot}/run", m.RunEvent, "experiment driver"),
+    Topic("recording", "mrc/{robot}/recording", m.RecordingEvent, "recorder"),
     Topic("clock", "mrc/{robot}/clock", m.ClockTick, "simulator (lockstep)"),
     Topic("done", "mrc/{robot}/done/{service}", m.TickDone, "lockstep participants"),
 )

@@ -257,15 +257,16 @@ class _Handles:
 
 
 class Service(Protocol):
-    """A service's shape: set up on a node, step on its tick, tear down on stop."""
+    """The one shape of every service: `setup(node)` declares its publishers and
+    subscriptions (before its liveliness token, so whoever waits for the token finds it
+    listening); `run(node, stop)` runs until `stop` is set or its work is done, and cleans up
+    what it started before it returns."""
 
     name: str
 
     def setup(self, node: Node) -> None: ...
 
-    def step(self, node: Node) -> None: ...
-
-    def teardown(self, node: Node) -> None: ...
+    def run(self, node: Node, stop: StopFlag) -> None: ...
 
 
 class StopFlag:
@@ -289,30 +290,29 @@ class StopFlag:
         return self.event.is_set()
 
 
-def run_loop(
-    service: Service,
-    node: Node,
-    stop: StopFlag,
-    period: float | None,
-    max_ticks: int | None = None,
-) -> None:
-    """Call `service.step(node)` every `period` s (absolute deadlines), or on each message."""
-    next_deadline = time.monotonic()
-    while not stop and (max_ticks is None or node.counters.ticks < max_ticks):
-        if period is None:
-            if not node.wait_for_message(0.05):
-                continue
-        else:
-            next_deadline += period
-            delay = next_deadline - time.monotonic()
-            if delay > 0:
-                sleep_until(next_deadline)
-            elif delay < -period:
-                # Late by more than a period: count it and re-anchor instead of bursting.
-                node.counters.deadline_misses += 1
-                next_deadline = time.monotonic()
-        service.step(node)
-        node.counters.ticks += 1
+class Rate:
+    """Absolute deadlines every `period` s for a fixed-rate loop. A wake more than a period
+    late counts as a missed deadline and re-anchors the schedule instead of bursting."""
+
+    def __init__(self, period: float) -> None:
+        self.period = period
+        self.deadline = time.monotonic()
+
+    def reset(self) -> None:
+        """Start the schedule again from now."""
+        self.deadline = time.monotonic()
+
+    def sleep(self) -> bool:
+        """Wait for the next deadline; False when it had already passed by over a period."""
+        self.deadline += self.period
+        delay = self.deadline - time.monotonic()
+        if delay > 0:
+            sleep_until(self.deadline)
+            return True
+        if delay < -self.period:
+            self.deadline = time.monotonic()
+            return False
+        return True
 
 
 def sleep_until(deadline: float) -> None:
@@ -327,14 +327,14 @@ def sleep_until(deadline: float) -> None:
             time.sleep(remaining - 0.00008)
 
 
-def run_service(
+def run_node(
     service: Service,
     settings: NodeSettings,
     bus_factory: Callable[[BusSettings], Bus],
-    period: float | None,
     stop: StopFlag | None = None,
 ) -> Counters:
-    """Run `service` until SIGINT/SIGTERM: open the bus, declare the token, loop, close cleanly."""
+    """Run `service` as its own node until SIGINT/SIGTERM (or `stop`) or its work is done:
+    real-time priority, the bus, setup, the liveliness token, run, then a clean close."""
     stop = stop or StopFlag()
     stop.install()
     realtime(settings.rt_priority, settings.name)  # before the bus starts its threads
@@ -342,49 +342,18 @@ def run_service(
     node = Node(settings, bus)
     try:
         service.setup(node)
-        # Start-up's objects (modules, schemas: ~40k) out of the collector's reach: a full
-        # collection over them takes ~10 ms, ten missed periods of a 1 kHz loop.
+        # Start-up's objects (modules, schemas) out of the collector's reach: a full
+        # collection over them would cost a 1 kHz loop several periods.
         gc.freeze()
         node.token()
-        node.log.info("%s up on robot %s", service.name, settings.robot)
-        try:
-            run_loop(service, node, stop, period)
-        finally:
-            service.teardown(node)
-    finally:
-        node.log.info("%s stopping; %s", service.name, node.counters.summary())
-        node.close()
-        bus.close()
-    return node.counters
-
-
-def run_node(
-    name: str,
-    settings: NodeSettings,
-    bus_factory: Callable[[BusSettings], Bus],
-    setup: Callable[[Node], None],
-    body: Callable[[Node, StopFlag], None],
-    stop: StopFlag | None = None,
-) -> Counters:
-    """Like `run_service`, for services with their own loop (lockstep): `setup(node)`
-    subscribes (before the token, so whoever waits for the token finds it listening), then
-    `body(node, stop)` runs until `stop` is set or its work is done."""
-    stop = stop or StopFlag()
-    stop.install()
-    realtime(settings.rt_priority, settings.name)  # before the bus starts its threads
-    bus = bus_factory(settings.bus)
-    node = Node(settings, bus)
-    try:
-        setup(node)
-        # Start-up's objects (modules, schemas: ~40k) out of the collector's reach: a full
-        # collection over them takes ~10 ms, ten missed periods of a 1 kHz loop.
-        gc.freeze()
-        node.token()
-        node.log.info("%s up (group %s)", name, settings.robot)
-        body(node, stop)
+        node.log.info("%s up (group %s)", service.name, settings.robot)
+        service.run(node, stop)
     finally:
         node.log.info(
-            "%s stopping; %s; cpu %.2f s", name, node.counters.summary(), time.process_time()
+            "%s stopping; %s; cpu %.2f s",
+            service.name,
+            node.counters.summary(),
+            time.process_time(),
         )
         node.close()
         bus.close()

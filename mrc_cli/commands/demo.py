@@ -1,13 +1,13 @@
-"""`mrc demo`: the most complete real run so far, every part a separate process."""
+"""`mrc demo`: stick input published and echoed through a router, each a separate process."""
 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-from pathlib import Path
+import queue
+import time
 
 from mrc_cli.app import app, fail, handles_errors
+from services.launch.child import Child, LineSink, child_env, mrc_command
 from services.ports import free_port
 
 
@@ -15,45 +15,43 @@ from services.ports import free_port
 @handles_errors
 def demo() -> None:
     """Start `mrc router`, subscribe and publish stick input through it as separate processes."""
-    mrc = str(Path(sys.executable).parent / "mrc")
+    mrc = mrc_command()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = subprocess.Popen(
-        [mrc, "router", "--listen", endpoint], stdout=subprocess.PIPE, text=True
-    )
+    lines: queue.SimpleQueue[tuple[str, str]] = queue.SimpleQueue()
+
+    def sink(name: str) -> LineSink:
+        return lambda _stream, text: lines.put((name, text))
+
+    def next_line(until: float) -> tuple[str, str]:
+        try:
+            return lines.get(timeout=max(0.0, until - time.monotonic()))
+        except queue.Empty:
+            raise fail("demo: timed out waiting for the router and the subscriber") from None
+
+    env = child_env()
+    children = [
+        Child("router", [*mrc, "router", "--listen", endpoint], env=env, on_line=sink("router"))
+    ]
     try:
-        assert router.stdout is not None
-        for line in router.stdout:
-            print(f"[router] {line.rstrip()}")
-            if "ready" in line:
+        deadline = time.monotonic() + 30.0
+        while True:
+            name, text = next_line(deadline)
+            print(f"[{name}] {text}")
+            if "ready" in text:
                 break
-        echo = subprocess.Popen(
-            [mrc, "echo", "stick", "--count", "5", "--timeout", "20", "-e", endpoint],
-            stdout=subprocess.PIPE,
-            text=True,
-        )
-        pub = subprocess.Popen(
-            [
-                mrc,
-                "pub",
-                "stick",
-                '{"left": 0.5, "right": 0.5, "source": "demo"}',
-                "--count",
-                "400",
-                "--rate",
-                "50",
-                "-e",
-                endpoint,
-            ]
-        )
-        out, _ = echo.communicate(timeout=60)
-        pub.terminate()
-        pub.wait(10)
-        msgs = [json.loads(s) for s in out.splitlines() if s.startswith("{")]
-        for msg in msgs:
-            print(f"[echo] {msg}")
-        if echo.returncode != 0 or len(msgs) < 5:
-            raise fail("demo: the subscriber did not receive the stick input")
+        echo_args = ["echo", "stick", "--count", "5", "--timeout", "20", "-e", endpoint]
+        children.append(Child("echo", [*mrc, *echo_args], env=env, on_line=sink("echo")))
+        stick = '{"left": 0.5, "right": 0.5, "source": "demo"}'
+        pub_args = ["pub", "stick", stick, "--count", "400", "--rate", "50", "-e", endpoint]
+        children.append(Child("pub", [*mrc, *pub_args], env=env))
+        msgs: list[object] = []
+        deadline = time.monotonic() + 60.0
+        while len(msgs) < 5:
+            name, text = next_line(deadline)
+            if name == "echo" and text.startswith("{"):
+                msgs.append(json.loads(text))
+                print(f"[echo] {text}")
         print(f"demo: {len(msgs)} stick messages crossed the router at {endpoint}")
     finally:
-        router.terminate()
-        router.wait(10)
+        for c in reversed(children):
+            c.stop()

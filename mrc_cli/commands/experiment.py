@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from mrc_cli.app import app, handles_errors
-from mrc_cli.options import RtPriorityOpt
+from mrc_cli.options import ConfigOpt, RtPriorityOpt
 from schemas.config import load_config
 from schemas.course import course_path, load_course
+
+if TYPE_CHECKING:
+    from services.experiment.driver import TrialResult
 
 
 @app.command()
@@ -27,9 +30,14 @@ def experiment(
         str, typer.Option("--conditions", help="conditions to run")
     ] = "a1,a2,a3,a4",
     seed: Annotated[int, typer.Option("--seed", help="seed of sensors and operators")] = 1,
-    out: Annotated[Path, typer.Option("--out", help="directory for the trial logs")] = Path(
-        "runs/study"
-    ),
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out",
+            help="folder of studies: each study goes into its own OUT/<UTC stamp>/, and "
+            "OUT/latest points at the newest",
+        ),
+    ] = Path("runs/study"),
     realtime: Annotated[
         bool, typer.Option("--realtime", help="run on the wall clock instead of lockstep")
     ] = False,
@@ -43,12 +51,13 @@ def experiment(
             "trial at a time)",
         ),
     ] = None,
-    config: Annotated[Path | None, typer.Option("--config", help="configuration file")] = None,
+    config: ConfigOpt = None,
     force: Annotated[
         bool, typer.Option("--force", help="run even if Eq. (15) fails for the course")
     ] = False,
     fig10: Annotated[
-        Path | None, typer.Option("--fig10", help="Fig. 10 PNG (default OUT/fig10.png)")
+        Path | None,
+        typer.Option("--fig10", help="Fig. 10 PNG (default: fig10.png in the study's folder)"),
     ] = None,
 ) -> None:
     """Run the study through router and services as processes, one MCAP per trial, then
@@ -57,8 +66,9 @@ def experiment(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from services.analysis.figures import fig10 as draw_fig10
-    from services.analysis.table import collect_logs, load_study, render_text
+    from services.analysis.table import load_study, render_text
     from services.experiment.driver import Study, StudySettings, TrialEnd
+    from services.experiment.folder import new_study_dir, point_latest
     from services.experiment.plan import make_plan, parse_conditions, parse_operators
 
     cfg = load_config(config)
@@ -75,8 +85,9 @@ def experiment(
     default = 1 if realtime else len(ops) * len(conds)
     batch = default if side_by_side is None else side_by_side
     plan = make_plan(ops, conds, name, text, seed, cfg, side_by_side=batch)
-    out.mkdir(parents=True, exist_ok=True)
+    study_dir = new_study_dir(out)
     console = Console(stderr=True)
+    console.print(f"study folder {study_dir}")
     with Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -97,8 +108,7 @@ def experiment(
             plan,
             cfg,
             StudySettings(
-                out_dir=out,
-                config_path=config,
+                out_dir=study_dir,
                 lockstep=not realtime,
                 course=course,
                 force=force,
@@ -107,13 +117,53 @@ def experiment(
             on_trial_end=ended,
             on_status=status,
         )
-        study.run()
-    files = [out / f"{t.run_id}.mcap" for t in plan.trials]
-    missing = [str(f) for f in files if not f.exists()]
-    if missing:
-        console.print(f"[yellow]missing logs: {', '.join(missing)}")
-    result = load_study(collect_logs([f for f in files if f.exists()]), skip_bad=True)
+        results = study.run()
+    write_study_manifest(study_dir, results, name, seed)
+    latest = point_latest(out, study_dir)
+    result = load_study([r.file for r in results], skip_bad=True)
+    for file, reason in result.bad:
+        console.print(f"[yellow]unreadable log {file}: {reason}")
     typer.echo(render_text(result), nl=False)
-    fig = fig10 or out / "fig10.png"
+    fig = fig10 or study_dir / "fig10.png"
     draw_fig10(result, fig)
-    typer.echo(f"logs in {out}; Fig. 10 in {fig}")
+    typer.echo(f"study's logs in {study_dir} ({latest} points there); Fig. 10 in {fig}")
+
+
+def write_study_manifest(
+    study_dir: Path, results: list[TrialResult], course: str, seed: int
+) -> None:
+    """The manifest of a finished study: each trial with the file the recorder wrote."""
+    from datetime import UTC, datetime
+
+    from services.experiment.folder import CONFIG, Manifest, TrialFile, write_manifest
+    from services.trial import software_version
+
+    trials = [
+        TrialFile(
+            run_id=r.end.spec.run_id,
+            operator=r.end.spec.operator,
+            condition=r.end.spec.condition,
+            file=_relative(r.file, study_dir),
+            ended=r.end.kind,
+        )
+        for r in results
+    ]
+    write_manifest(
+        study_dir,
+        Manifest(
+            study=study_dir.name,
+            created=datetime.now(UTC).isoformat(timespec="seconds"),
+            course=course,
+            seed=seed,
+            config=CONFIG,
+            software=software_version(),
+            trials=trials,
+        ),
+    )
+
+
+def _relative(file: Path, folder: Path) -> str:
+    try:
+        return str(file.resolve().relative_to(folder.resolve()))
+    except ValueError:  # written elsewhere (a recorder of its own): keep where it is
+        return str(file.resolve())

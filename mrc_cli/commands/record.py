@@ -18,8 +18,8 @@ from mrc_cli.options import (
 )
 from services.bus import open_bus
 from services.recorder.node import Recorder, RecorderSettings
-from services.recorder.routing import DEFAULT_MAX_BYTES, DEFAULT_MAX_SECONDS
-from services.runner import NodeSettings, run_service
+from services.recorder.routing import DEFAULT_MAX_BYTES, DEFAULT_MAX_SECONDS, FileEvent
+from services.runner import NodeSettings, run_node
 
 
 @app.command()
@@ -48,8 +48,8 @@ def record(
         out=out, max_bytes=max_bytes, max_seconds=max_seconds, flush_interval=flush_interval
     )
 
-    def on_file(kind: str, path: Path, detail: str) -> None:
-        typer.echo(f"{kind} {path} ({detail})")
+    def on_file(ev: FileEvent) -> None:
+        typer.echo(f"{ev.kind} {ev.path} ({ev.detail})")
 
     def on_ready() -> None:
         typer.echo(f"recording {settings.key_expr} into {out}")
@@ -57,4 +57,4 @@ def record(
     node = NodeSettings(
         name="recorder", robot=robot, bus=bus_settings(connect, user, password, zenoh_config)
     )
-    run_service(Recorder(settings, on_file, on_ready), node, open_bus, period=0.1)
+    run_node(Recorder(settings, on_file, on_ready), node, open_bus)

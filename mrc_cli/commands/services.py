@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Protocol
+from typing import Annotated
 
 import typer
 
@@ -22,7 +22,7 @@ from mrc_cli.options import (
 from schemas.config import load_config
 from schemas.messages import Condition
 from services.bus import open_bus
-from services.runner import Node, NodeSettings, StopFlag, run_node
+from services.runner import NodeSettings, Service, run_node
 
 CourseOpt = Annotated[
     str, typer.Option("--course", envvar="MRC_COURSE", help="course name or file")
@@ -34,16 +34,8 @@ AwaitOpt = Annotated[
 ]
 
 
-class _Runnable(Protocol):
-    name: str
-
-    def setup(self, node: Node) -> None: ...
-
-    def run(self, node: Node, stop: StopFlag) -> None: ...
-
-
 def _serve(
-    svc: _Runnable,
+    svc: Service,
     group: str,
     connect: list[str] | None,
     user: str | None,
@@ -59,7 +51,7 @@ def _serve(
         bus=bus_settings(connect, user, pw),
         rt_priority=rt_priority,
     )
-    run_node(svc.name, settings, open_bus, svc.setup, svc.run)
+    run_node(svc, settings, open_bus)
 
 
 def _robots(robots: list[str] | None) -> tuple[str, ...]:

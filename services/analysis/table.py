@@ -19,6 +19,8 @@ from schemas.messages import CONDITIONS, Condition
 from services.analysis.metrics import TrialMetrics, trial_metrics
 from services.analysis.stats import PairedTest, mean_sd, paired_wilcoxon
 from services.analysis.trial import Trial, load_trial
+from services.experiment.folder import study_folder, trial_files
+from services.recorder.routing import ROLLING_PREFIX
 
 Format = Literal["text", "md", "csv", "json"]
 FORMATS: tuple[Format, ...] = ("text", "md", "csv", "json")
@@ -342,15 +344,21 @@ def render(study: Study, fmt: Format) -> str:
 
 
 def collect_logs(paths: Iterable[Path]) -> list[Path]:
-    """The files named, and every trial log directly inside each directory named, in order.
+    """The files named, and the trial logs of each directory named, in order.
 
-    In a directory, the recorder's files of messages outside any trial (`rec-*.mcap`) are
-    not trials and are left out; name one explicitly to have it read.
+    A study's folder (`mrc experiment` writes one per study, with a manifest) gives exactly
+    the trials its manifest names; a folder of studies gives its `latest` study. In any
+    other directory, every log directly inside it but the recorder's files of messages
+    outside any trial (`rec-*.mcap`, which can be named explicitly to be read).
     """
     out: list[Path] = []
     for p in paths:
         if p.is_dir():
-            found = sorted(f for f in p.glob("*.mcap") if not f.name.startswith("rec-"))
+            study = study_folder(p)
+            if study is not None:
+                out += trial_files(study)
+                continue
+            found = sorted(f for f in p.glob("*.mcap") if not f.name.startswith(ROLLING_PREFIX))
             if not found:
                 raise LogError(str(p), "no .mcap files in this directory")
             out += found

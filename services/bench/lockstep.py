@@ -78,7 +78,7 @@ def run_trial(
         marks["end"] = time.perf_counter()
         ends.append(e)
 
-    Study(plan, cfg, StudySettings(out_dir=workdir, config_path=None), ended, status).run()
+    Study(plan, cfg, StudySettings(out_dir=workdir), ended, status).run()
     if not ends or "start" not in marks:
         raise BenchError(f"the lockstep trial did not end; logs in {workdir / 'logs'}")
     cpu: dict[str, float] = {}

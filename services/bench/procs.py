@@ -4,16 +4,13 @@ waited for with deadlines, stopped with SIGINT (SIGKILL as the last resort)."""
 from __future__ import annotations
 
 import contextlib
-import os
-import signal
-import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from schemas.errors import MrcError
-from services.launch.supervisor import mrc_command
+from services.launch.child import Child, child_env, mrc_command
 from services.ports import free_port
 
 
@@ -22,27 +19,23 @@ class BenchError(MrcError):
 
 
 class Proc:
-    """One subprocess; stdout and stderr go to `log` (read back with `text()`)."""
+    """One child process (services.launch.child.Child); stdout and stderr go to `log`
+    (read back with `text()`)."""
 
     def __init__(self, name: str, args: list[str], log: Path) -> None:
         self.name = name
         self.args = args
         self.log = log
-        log.parent.mkdir(parents=True, exist_ok=True)
-        self._out = log.open("wb")
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        for k in ("MRC_ROBOT", "MRC_GROUP", "MRC_CONNECT", "MRC_LOCKSTEP"):
-            env.pop(k, None)
-        self.popen = subprocess.Popen(
-            args, stdout=self._out, stderr=subprocess.STDOUT, env=env, start_new_session=True
-        )
+        log.unlink(missing_ok=True)
+        self.child = Child(name, args, env=child_env(), log=log)
+        self.popen = self.child.popen
 
     @property
     def pid(self) -> int:
-        return self.popen.pid
+        return self.child.pid
 
     def alive(self) -> bool:
-        return self.popen.poll() is None
+        return self.child.alive()
 
     def text(self) -> str:
         try:
@@ -59,22 +52,14 @@ class Proc:
         return self.text()
 
     def wait_exit(self, timeout: float) -> int:
-        try:
-            return int(self.popen.wait(timeout))
-        except subprocess.TimeoutExpired:
-            raise BenchError(f"{self.name} did not exit within {timeout} s") from None
+        code = self.child.wait(timeout)
+        if code is None:
+            raise BenchError(f"{self.name} did not exit within {timeout} s")
+        return code
 
     def stop(self, timeout: float = 15.0) -> int:
-        """SIGINT, then SIGKILL of its process group after `timeout` s; the exit code."""
-        if self.alive():
-            self.popen.send_signal(signal.SIGINT)
-            try:
-                self.popen.wait(timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.popen.pid, signal.SIGKILL)
-                self.popen.wait(5)
-        self._out.close()
-        return int(self.popen.returncode)
+        """SIGINT to its group, SIGTERM and SIGKILL after deadlines; the exit code."""
+        return self.child.stop(timeout=timeout, term_timeout=5.0)
 
 
 def wait_for(

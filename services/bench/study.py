@@ -10,6 +10,7 @@ from pathlib import Path
 
 from services.bench.procs import BenchError, procs
 from services.bench.stats import Spread, spread
+from services.experiment.folder import study_folder, trial_files
 
 FULL = ("10", "a1,a2,a3,a4")
 QUICK = ("2", "a1,a3")
@@ -50,8 +51,12 @@ def run_study(workdir: Path, quick: bool = False, repeats: int = 1) -> StudyResu
             walls.append(time.perf_counter() - t0)
             if code != 0:
                 raise BenchError(f"mrc experiment exited with {code}; log {p.log}:\n{p.tail()}")
-        # One file per trial, named by its run id; the recorder's rolling files are `rec-*`.
-        trials = len([f for f in out.glob("*.mcap") if not f.name.startswith("rec-")])
+        # The study's own folder (`latest`) names one file per trial in its manifest.
+        study = study_folder(out)
+        if study is None:
+            raise BenchError(f"mrc experiment left no study folder in {out}")
+        out = study
+        trials = len(trial_files(study))
     n = int(operators) * len(conditions.split(","))
     if trials != n:
         raise BenchError(f"mrc experiment wrote {trials} trial logs in {out}, not {n}")

@@ -4,14 +4,16 @@ A router, the recorder and the safety monitor run for the whole study; each roun
 gets its own simulator, controller and stick reader, serving that round's robots side by
 side (lockstep group `round<j>`, or real time). The driver announces each trial with a `run`
 start event; the simulator ends it at the goal line or the time limit; the driver then sends
-`end` (the recorder closes the trial's file) and stops the round.
+`end`, and the recorder closes the trial's file and says so on `recording`: the study's
+results name the files the recorder wrote, never names the driver guessed.
+
+Every service runs the configuration file the driver writes into the study's folder, the
+one the `run` events and the logs record, whatever the environment says.
 """
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
+import json
 import threading
 import time
 from collections.abc import Callable
@@ -19,13 +21,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from schemas.codec import decode_as, encode
-from schemas.config import Config
-from schemas.errors import DecodeError, MrcError
-from schemas.messages import RunEvent
-from schemas.topics import key, parse_alive
+from schemas.config import Config, config_from_data
+from schemas.errors import DecodeError, MrcError, UnknownTopicError
+from schemas.messages import RecordingEvent, RunEvent
+from schemas.topics import alive_wildcard, key, parse_alive, parse_key, topic
 from services.bus import BusSettings, ZenohBus, open_bus
+from services.experiment.folder import CONFIG
 from services.experiment.plan import Plan
-from services.launch.supervisor import mrc_command
+from services.launch.child import Child, child_env, mrc_command
 from services.ports import free_port
 from services.trial import TrialSpec, software_version
 
@@ -36,13 +39,13 @@ class ExperimentError(MrcError):
 
 @dataclass(frozen=True)
 class StudySettings:
-    out_dir: Path
-    config_path: Path | None
+    out_dir: Path  # the study's own folder (services.experiment.folder.new_study_dir)
     lockstep: bool = True
     course: str = "corridor"  # name or file, for the services' start-up checks
     force: bool = False  # run even if Eq. (15) fails for the course
     round_timeout: float = 900.0  # s of wall time a round may take
     ready_timeout: float = 60.0
+    close_timeout: float = 60.0  # s for the recorder to close every trial's file
     rt_priority: int = 0  # real time: SCHED_FIFO for router, simulators, controllers
 
 
@@ -54,43 +57,17 @@ class TrialEnd:
     detail: str
 
 
-class Child:
-    """One service process; its output goes to `log` (and never blocks it)."""
-
-    def __init__(self, name: str, args: list[str], log: Path, env: dict[str, str]) -> None:
-        self.name = name
-        self.log_path = log
-        self._log = log.open("ab")
-        self.proc = subprocess.Popen(
-            args, stdout=self._log, stderr=subprocess.STDOUT, env=env, start_new_session=True
-        )
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def stop(self, timeout: float = 10.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self._log.close()
-        return self.proc.returncode
-
-    def tail(self, lines: int = 15) -> str:
-        try:
-            text = self.log_path.read_text(encoding="utf-8", errors="replace")
-        except OSError:
-            return ""
-        return "\n".join(text.splitlines()[-lines:])
+@dataclass(frozen=True)
+class TrialResult:
+    end: TrialEnd
+    file: Path  # where the recorder wrote the trial
 
 
 @dataclass
 class _Watch:
     alive: set[tuple[str, str]] = field(default_factory=set)
     ends: dict[str, TrialEnd] = field(default_factory=dict)
+    files: dict[str, Path] = field(default_factory=dict)  # run id -> closed trial file
     cond: threading.Condition = field(default_factory=threading.Condition)
 
 
@@ -112,24 +89,19 @@ class Study:
         self.on_status = on_status or (lambda s: None)
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.logs = settings.out_dir / "logs"
+        self.config_file = settings.out_dir / CONFIG
         self._children: list[Child] = []
         self._watch = _Watch()
         self._specs = {t.robot: t for t in plan.trials}
 
     # --- processes ---------------------------------------------------------------------
-    def _env(self) -> dict[str, str]:
-        env = dict(os.environ)
-        for k in ("MRC_ROBOT", "MRC_GROUP", "MRC_CONNECT", "MRC_LOCKSTEP", "MRC_RT_PRIORITY"):
-            env.pop(k, None)
-        return env
-
     def _start(self, name: str, *args: str) -> Child:
         cmd = [*mrc_command(), *args]
         if args[0] != "router":
             cmd += ["-e", self.endpoint]
-        if self.s.config_path is not None and args[0] not in ("router", "record"):
-            cmd += ["--config", str(self.s.config_path)]
-        child = Child(name, cmd, self.logs / f"{name}.log", self._env())
+        if args[0] not in ("router", "record"):
+            cmd += ["--config", str(self.config_file)]
+        child = Child(name, cmd, env=child_env(), log=self.logs / f"{name}.log")
         self._children.append(child)
         return child
 
@@ -140,9 +112,10 @@ class Study:
         with self._watch.cond:
             while not pred():
                 for c in watch:
-                    if not c.alive() and c.proc.returncode not in (0, None):
+                    code = c.returncode
+                    if code not in (0, None):
                         raise ExperimentError(
-                            f"{c.name} exited with {c.proc.returncode} while waiting for "
+                            f"{c.name} exited with {code} while waiting for "
                             f"{what}; its log {c.log_path}:\n{c.tail()}"
                         )
                 if time.monotonic() > deadline:
@@ -161,9 +134,9 @@ class Study:
     def _on_run(self, k: str, payload: bytes) -> None:
         try:
             ev = decode_as(RunEvent, payload, k)
-        except DecodeError:
+            robot, _ = parse_key(k)
+        except (DecodeError, UnknownTopicError):
             return
-        robot = k.split("/")[1]
         spec = self._specs.get(robot)
         if spec is None or ev.kind not in ("goal", "timeout", "abort"):
             return
@@ -174,14 +147,28 @@ class Study:
                 self.on_trial_end(end)
             self._watch.cond.notify_all()
 
+    def _on_recording(self, k: str, payload: bytes) -> None:
+        try:
+            ev = decode_as(RecordingEvent, payload, k)
+        except DecodeError:
+            return
+        if ev.kind != "closed" or not ev.run_id:
+            return
+        with self._watch.cond:
+            self._watch.files[ev.run_id] = Path(ev.path)
+            self._watch.cond.notify_all()
+
     # --- the study -----------------------------------------------------------------------
-    def run(self) -> list[TrialEnd]:
+    def run(self) -> list[TrialResult]:
+        """Run every round; the trials' ends and files, in the plan's order."""
         self.logs.mkdir(parents=True, exist_ok=True)
+        self._write_config()
         router = self._start("router", "router", "--listen", self.endpoint, *self._rt())
         bus = self._open_bus_when_up(router)
         try:
-            bus.watch_alive("mrc/*/alive/*", self._on_alive)
-            bus.subscribe("mrc/*/run", self._on_run)
+            bus.watch_alive(alive_wildcard("*"), self._on_alive)
+            bus.subscribe(topic("run").wildcard(), self._on_run)
+            bus.subscribe(topic("recording").wildcard(), self._on_recording)
             rec = self._start("recorder", "record", "--out", str(self.s.out_dir))
             saf = self._start("safety", "safety", *([] if not self.s.lockstep else ["--no-stale"]))
             self.on_status("waiting for the recorder and the safety monitor")
@@ -196,13 +183,29 @@ class Study:
             )
             for j, trials in enumerate(self.plan.rounds):
                 self._round(bus, j, trials, [router, rec, saf])
-            return [self._watch.ends[t.robot] for t in self.plan.trials]
+            self._wait(
+                "the recorder to close every trial's file",
+                lambda: all(t.run_id in self._watch.files for t in self.plan.trials),
+                self.s.close_timeout,
+                [router, rec],
+            )
+            return [
+                TrialResult(self._watch.ends[t.robot], self._watch.files[t.run_id])
+                for t in self.plan.trials
+            ]
         finally:
             for c in reversed(self._children):
                 if c.name not in ("router",):
                     c.stop()
             bus.close()
             router.stop()
+
+    def _write_config(self) -> None:
+        """The configuration every service runs, as the file they are given."""
+        text = self.cfg.model_dump_json(indent=2)
+        if config_from_data(json.loads(text), str(self.config_file)) != self.cfg:
+            raise ExperimentError(f"{self.config_file}: the configuration does not round-trip")
+        self.config_file.write_text(text + "\n", encoding="utf-8")
 
     def _open_bus_when_up(self, router: Child) -> ZenohBus:
         deadline = time.monotonic() + self.s.ready_timeout

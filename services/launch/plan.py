@@ -11,6 +11,7 @@ from typing import Literal
 from schemas.errors import ConfigError
 from schemas.topics import DEFAULT_ROBOT
 from services.bus.settings import password_var
+from services.launch.child import child_env
 from services.launch.interpolation import read_env_file
 
 RestartKind = Literal["no", "on-failure", "always", "unless-stopped"]
@@ -257,7 +258,7 @@ def plan_launch(
         ProcessSpec(
             name=spec.router,
             argv=tuple(router_argv),
-            env={**environ, "PYTHONUNBUFFERED": "1"},
+            env=child_env(base=environ),
             restart=file_router.restart if file_router else RestartPolicy("unless-stopped"),
             readiness=Readiness(line=ROUTER_READY_LINE, timeout=router_ready),
             robot=spec.robot,
@@ -274,12 +275,11 @@ def plan_launch(
 
         head = [*mrc] if s.entrypoint in (None, ("mrc",)) else list(s.entrypoint or ())
         argv = (*head, *(local(a) for a in s.command))
-        env = {
-            **environ,
-            **{k: local(v) for k, v in s.environment.items()},
-            "MRC_CONNECT": endpoint,
-            "PYTHONUNBUFFERED": "1",
-        }
+        # The shell's MRC_* settings reach a service only where its `environment` says.
+        env = child_env(
+            {**{k: local(v) for k, v in s.environment.items()}, "MRC_CONNECT": endpoint},
+            base=environ,
+        )
         if n in credentials:
             env["MRC_USER"], env["MRC_PASSWORD"] = credentials[n]
         processes.append(

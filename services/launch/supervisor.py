@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import contextlib
-import os
 import queue
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -16,11 +13,11 @@ from typing import IO, Protocol
 
 from schemas.errors import MrcError
 from services.bus import Bus, BusSettings, open_bus
+from services.launch.child import Child, ChildError
 from services.launch.plan import LaunchPlan, ProcessSpec
 from services.launch.readiness import AliveWatcher, LineMatcher, describe
 
 SUPERVISOR = "up"  # the prefix of the supervisor's own lines
-_SLICE = 0.05  # s: how often a stop wait looks for a second signal
 _PALETTE = ("cyan", "green", "yellow", "magenta", "blue", "bright_red", "bright_cyan")
 
 
@@ -68,7 +65,7 @@ class PrefixedOutput:
 class _Run:
     """One spawned process of a service (a restart is a new run)."""
 
-    popen: subprocess.Popen[bytes]
+    child: Child
     generation: int
     started_at: float
     done: threading.Event = field(default_factory=threading.Event)
@@ -296,36 +293,35 @@ class Supervisor:
             d.mkdir(parents=True, exist_ok=True)
         c.generation += 1
         gen = c.generation
+        matcher = LineMatcher(spec.readiness.line) if spec.readiness.line else None
+        matched = threading.Event()
+
+        def on_line(_stream: str, text: str) -> None:
+            self.output.emit(spec.name, text)
+            if matcher is not None and not matched.is_set() and matcher(text):
+                matched.set()
+                self._events.put(("line", spec.name, gen))
+
         try:
-            popen = subprocess.Popen(
-                list(spec.argv),
-                stdin=None if spec.stdin_open else subprocess.DEVNULL,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                env=dict(spec.env),
-                cwd=str(spec.cwd) if spec.cwd is not None else self._cwd,
-                # Own process group: a terminal's Ctrl-C reaches only the supervisor, which
-                # then stops the services in order.
-                start_new_session=True,
+            child = Child(
+                spec.name,
+                spec.argv,
+                env=spec.env,
+                on_line=on_line,
+                stdin_open=spec.stdin_open,
+                cwd=spec.cwd if spec.cwd is not None else self._cwd,
             )
-        except OSError as exc:
-            raise LaunchError(f"{spec.name}: cannot start {spec.argv[0]}: {exc}") from exc
+        except ChildError as exc:
+            raise LaunchError(str(exc)) from exc
         now = time.monotonic()
-        run = _Run(popen, gen, now)
+        run = _Run(child, gen, now)
         c.run = run
         c.state = "starting"
         if c.first_start is None:
             c.first_start = now
         what = "restarted" if c.restarts else "started"
-        self._log(f"{spec.name} {what} (pid {popen.pid}): {' '.join(spec.argv)}")
-        matcher = LineMatcher(spec.readiness.line) if spec.readiness.line else None
-        pumps = [
-            threading.Thread(target=self._pump, args=(spec.name, stream, gen, matcher), daemon=True)
-            for stream in (popen.stdout, popen.stderr)
-        ]
-        for t in pumps:
-            t.start()
-        threading.Thread(target=self._reap, args=(spec.name, run, pumps), daemon=True).start()
+        self._log(f"{spec.name} {what} (pid {child.pid}): {' '.join(spec.argv)}")
+        threading.Thread(target=self._reap, args=(spec.name, run), daemon=True).start()
         if spec.readiness.alive is None and spec.readiness.line is None:
             self._ready(c)
         elif (
@@ -336,23 +332,9 @@ class Supervisor:
         ):
             self._log(f"{spec.name}: its liveliness token is already there (another instance?)")
 
-    def _pump(
-        self, name: str, stream: IO[bytes] | None, gen: int, matcher: LineMatcher | None
-    ) -> None:
-        if stream is None:
-            return
-        matched = False
-        with stream:
-            for raw in iter(stream.readline, b""):
-                text = raw.decode("utf-8", errors="replace").rstrip("\r\n")
-                self.output.emit(name, text)
-                if matcher is not None and not matched and matcher(text):
-                    matched = True
-                    self._events.put(("line", name, gen))
-
-    def _reap(self, name: str, run: _Run, pumps: list[threading.Thread]) -> None:
-        code = run.popen.wait()
-        for t in pumps:  # print its last lines before saying it exited
+    def _reap(self, name: str, run: _Run) -> None:
+        code = run.child.popen.wait()
+        for t in run.child.pumps:  # print its last lines before saying it exited
             t.join(2.0)
         run.code = code
         run.done.set()
@@ -411,37 +393,17 @@ class Supervisor:
             return
         name = c.spec.name
         self._log(f"stopping {name} (SIGINT)")
-        steps = (
-            (signal.SIGINT, c.spec.stop_timeout),
-            (signal.SIGTERM, self.plan.kill_timeout),
+        run.child.stop(
+            timeout=c.spec.stop_timeout,
+            term_timeout=self.plan.kill_timeout,
+            hurry=lambda: self._hurry,
+            on_step=lambda sig: self._log(f"{name} still running: {sig}"),
         )
-        for i, (sig, deadline) in enumerate(steps):
-            if i:
-                self._log(f"{name} still running: {sig.name}")
-            _signal_group(run.popen, sig)
-            if self._wait_done(run, deadline):
-                break
-        else:
-            self._log(f"{name} still running: SIGKILL")
-            _signal_group(run.popen, signal.SIGKILL)
-            run.done.wait(10.0)
+        run.done.wait(10.0)
         self._log(f"{name} stopped ({_describe_code(run.code)})")
-
-    def _wait_done(self, run: _Run, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while not run.done.wait(_SLICE):
-            if self._hurry or time.monotonic() >= deadline:
-                return False
-        return True
 
     def _log(self, text: str) -> None:
         self.output.emit(SUPERVISOR, text)
-
-
-def _signal_group(popen: subprocess.Popen[bytes], sig: signal.Signals) -> None:
-    # The child leads its own process group (start_new_session): signal its helpers too.
-    with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(popen.pid, sig)
 
 
 def _describe_code(code: int | None) -> str:
@@ -453,13 +415,3 @@ def _describe_code(code: int | None) -> str:
         except ValueError:
             return f"signal {-code}"
     return f"code {code}"
-
-
-def mrc_command() -> tuple[str, ...]:
-    """How to run `mrc` of this environment: its entry point beside the interpreter, else the
-    interpreter importing the CLI."""
-    exe = os.path.join(os.path.dirname(sys.executable), "mrc")
-    if os.path.isfile(exe) and os.access(exe, os.X_OK):
-        return (exe,)
-    boot = "import sys; from mrc_cli.app import main; sys.argv[0] = 'mrc'; main()"
-    return (sys.executable, "-c", boot)

@@ -12,17 +12,19 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field
 
 from schemas.errors import MrcError
+from schemas.messages import RecordingEvent
 from schemas.topics import ALL_KEYS
 from services.bus.base import Polled
 from services.recorder.routing import (
     DEFAULT_MAX_BYTES,
     DEFAULT_MAX_SECONDS,
     FileCallback,
+    FileEvent,
     Routing,
     RoutingOptions,
     Totals,
 )
-from services.runner import Node
+from services.runner import Node, StopFlag, TopicPublisher
 
 log = logging.getLogger("mrc.recorder")
 
@@ -61,11 +63,14 @@ class RecorderSettings(BaseModel):
 
 
 class Recorder:
-    """A Service for services.runner: setup subscribes and starts the writer thread, step
-    watches it, teardown lets the writer take what the bus still holds, closes every file
-    cleanly, then unsubscribes."""
+    """The recorder service: setup subscribes and starts the writer thread; run watches it
+    until stop, then lets the writer take what the bus still holds, closes every file
+    cleanly and unsubscribes. Each file opened or closed is announced on `recording`
+    (`mrc/{robot}/recording`, the trial's robot, or the recorder's own for a rolling file),
+    so that whoever ran the trials learns their files from the recorder itself."""
 
     name = "recorder"
+    WATCH = 0.1  # s between looks at the writer thread
 
     def __init__(
         self,
@@ -82,38 +87,37 @@ class Recorder:
         self._stop = threading.Event()
         self._failure: BaseException | None = None
         self._sub: Polled | None = None
-        self._ready = False
+        self._node: Node | None = None
+        self._announce: dict[str, TopicPublisher[RecordingEvent]] = {}
         self.batch_peak = 0  # most messages the writer took from the bus at once
 
-    # -- Service
-
     def setup(self, node: Node) -> None:
-        self.routing = Routing(self.settings.routing(), self.on_file)
+        self._node = node
+        self.routing = Routing(self.settings.routing(), self._file)
         # Polled: the bus keeps the samples (without the GIL) and the writer takes them in
-        # batches; a Python callback per sample cost a third more CPU at 200k msg/s, CPU that
-        # the robot's own processes share on a small machine.
+        # batches; a Python callback per sample costs CPU that the robot's own processes
+        # share on a small machine.
         self._sub = node.bus.polled(self.settings.key_expr, self._max)
         self._thread = threading.Thread(
             target=self._run, args=(self._sub,), name="recorder-writer", daemon=True
         )
         self._thread.start()
 
-    def step(self, node: Node) -> None:
-        if self._thread is not None and not self._thread.is_alive():
-            raise RecorderError(f"recorder writer thread stopped: {self._failure}")
-        if not self._ready:
-            self._ready = True
+    def run(self, node: Node, stop: StopFlag) -> None:
+        try:
             if self.on_ready is not None:
                 self.on_ready()
-
-    def teardown(self, node: Node) -> None:
-        self.stop()
-        if self._sub is not None:
-            self._sub.close()
-            self._sub = None
-        if self.routing is not None:
-            _fill_counters(node, self.routing.totals)
-            node.log.info("writer took at most %d message(s) at once", self.batch_peak)
+            while not stop.event.wait(self.WATCH):
+                if self._thread is not None and not self._thread.is_alive():
+                    raise RecorderError(f"recorder writer thread stopped: {self._failure}")
+        finally:
+            self.stop()
+            if self._sub is not None:
+                self._sub.close()
+                self._sub = None
+            if self.routing is not None:
+                _fill_counters(node, self.routing.totals)
+                node.log.info("writer took at most %d message(s) at once", self.batch_peak)
 
     def stop(self, timeout: float = 60.0) -> None:
         """Let the writer take what the bus holds, close every file and end."""
@@ -123,6 +127,27 @@ class Recorder:
             if self._thread.is_alive():
                 log.error("recorder writer did not finish within %.0f s", timeout)
             self._thread = None
+
+    def _file(self, ev: FileEvent) -> None:
+        """A file opened or closed (in the writer thread): announce it, then tell on_file."""
+        node = self._node
+        if node is not None:
+            robot = ev.robot or node.robot
+            pub = self._announce.get(robot)
+            if pub is None:
+                pub = self._announce[robot] = node.publisher("recording", robot=robot)
+            pub.put(
+                RecordingEvent(
+                    seq=pub.next_seq(),
+                    t=node.now(),
+                    kind="opened" if ev.kind == "opened" else "closed",
+                    path=str(ev.path.resolve()),
+                    run_id=ev.run_id,
+                    detail=ev.detail,
+                )
+            )
+        if self.on_file is not None:
+            self.on_file(ev)
 
     # -- writer thread
 

@@ -31,6 +31,7 @@ DEFAULT_BODY_RADIUS = 0.11  # m, used when a start event's config cannot be read
 LOG_FIRST = 10  # log each kind of trouble this many times per key, then every 1000th
 
 U64_NS = 2**64 - 1  # MCAP times are unsigned 64-bit ns
+ROLLING_PREFIX = "rec-"  # file names of messages outside any trial
 
 
 @dataclass(frozen=True)
@@ -89,7 +90,18 @@ class RoutingOptions:
     chunk_size: int = MIB
 
 
-FileCallback = Callable[[str, Path, str], None]  # ("opened" | "closed", path, detail)
+@dataclass(frozen=True)
+class FileEvent:
+    """A file opened or closed: `run_id` and `robot` of its trial ("" for a rolling file)."""
+
+    kind: str  # "opened" | "closed"
+    path: Path
+    detail: str
+    run_id: str = ""
+    robot: str = ""
+
+
+FileCallback = Callable[[FileEvent], None]
 
 
 @dataclass
@@ -240,9 +252,7 @@ class Routing:
 
     # -- trials
 
-    def _run(
-        self, log_ns: int, key: str, info: KeyInfo, payload: bytes, run: m.RunEvent
-    ) -> None:
+    def _run(self, log_ns: int, key: str, info: KeyInfo, payload: bytes, run: m.RunEvent) -> None:
         trial = self._trials.get(info.robot)
         if run.kind == "start":
             if trial is not None:
@@ -275,7 +285,7 @@ class Routing:
             w.message(cid, log_ns, data, publish_ns(run.t), trial.fox_seq)
             trial.fox_seq += 1
         w.flush()  # the run record and attachment reach the disk at once
-        self._opened(w, f"trial {run.run_id}, robot {robot}")
+        self._opened(w, f"trial {run.run_id}, robot {robot}", run.run_id, robot)
         return trial
 
     def _pose(self, trial: _Trial, log_ns: int, pub_ns: int, truth: m.TruthState) -> None:
@@ -291,7 +301,7 @@ class Routing:
 
     def _close_trial(self, trial: _Trial, reason: str) -> None:
         del self._trials[trial.robot]
-        self._close(trial.writer, reason)
+        self._close(trial.writer, reason, trial.run_id, trial.robot)
 
     # -- rolling files
 
@@ -299,7 +309,7 @@ class Routing:
         if self._rolling is None:
             self._rolling_n += 1
             stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
-            path = unused_path(self.opts.out, f"rec-{stamp}-{self._rolling_n}")
+            path = unused_path(self.opts.out, f"{ROLLING_PREFIX}{stamp}-{self._rolling_n}")
             w = LogWriter(path, chunk_size=self.opts.chunk_size)
             self._rolling = _Rolling(w, self.clock())
             self._opened(w, "rolling")
@@ -352,13 +362,13 @@ class Routing:
             r, self._rolling = self._rolling, None
             self._close(r.writer, reason)
 
-    def _opened(self, w: LogWriter, detail: str) -> None:
+    def _opened(self, w: LogWriter, detail: str, run_id: str = "", robot: str = "") -> None:
         self.totals.files += 1
         log.debug("opened %s (%s)", w.path, detail)
         if self.on_file is not None:
-            self.on_file("opened", w.path, detail)
+            self.on_file(FileEvent("opened", w.path, detail, run_id, robot))
 
-    def _close(self, w: LogWriter, reason: str) -> None:
+    def _close(self, w: LogWriter, reason: str, run_id: str = "", robot: str = "") -> None:
         st = w.stats
         w.close(reason)
         detail = (
@@ -366,7 +376,7 @@ class Routing:
             f"{st.total(st.rejected)} rejected, {st.total(st.dropped)} dropped; {reason}"
         )
         if self.on_file is not None:
-            self.on_file("closed", w.path, detail)
+            self.on_file(FileEvent("closed", w.path, detail, run_id, robot))
 
 
 def _body_radius(config_json: str) -> float:

@@ -25,7 +25,7 @@ from schemas.messages import (
     TruthState,
 )
 from services.lockstep_clock import LockstepError, LockstepMaster
-from services.runner import Node, StopFlag, TopicPublisher, sleep_until
+from services.runner import Node, Rate, StopFlag, TopicPublisher
 from services.simulator.core import SimulatorBatch, TruthRows
 from services.simulator.plant import wheel_speeds
 from services.trial import TrialSpec
@@ -308,18 +308,14 @@ class SimulatorService:
         if not self._wait_runs(node, stop):
             return
         k = 0
-        deadline = time.monotonic()
+        rate = Rate(self.dt)
         while not stop:
             if self._restart.is_set():
                 self._take_pending(node, require_all=False)
-                k, deadline = 0, time.monotonic()
-            deadline += self.dt
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                sleep_until(deadline)
-            elif delay < -self.dt:
+                k = 0
+                rate.reset()
+            if not rate.sleep():
                 node.counters.deadline_misses += 1
-                deadline = time.monotonic()
             if k > 0:
                 torque, brake = self._commands(node.now(), time.monotonic())
                 self._physics(torque, brake)

@@ -19,7 +19,7 @@ from schemas.course import Course, load_course
 from schemas.messages import ClockTick, RunEvent, StickInput, TruthState
 from services.lockstep_clock import LockstepError, LockstepFollower
 from services.operator.batch import Operators, operator_number
-from services.runner import Node, StopFlag, TopicPublisher, sleep_until
+from services.runner import Node, Rate, StopFlag, TopicPublisher
 from services.stick.source import RELEASED, StickSample, StickSource, StickSourceError
 from services.trial import TrialSpec
 
@@ -213,14 +213,10 @@ class StickService:
                 src.close()
 
     def _run_realtime(self, node: Node, stop: StopFlag) -> None:
-        period = self.cfg.timing.stick_period
-        deadline = time.monotonic()
+        rate = Rate(self.cfg.timing.stick_period)
         while not stop:
-            deadline += period
-            if deadline < time.monotonic() - period:
+            if not rate.sleep():
                 node.counters.deadline_misses += 1
-                deadline = time.monotonic()
-            sleep_until(deadline)
             self.publish(node.now())
             node.counters.ticks += 1
 

@@ -38,7 +38,7 @@ WRITES: dict[str, set[str]] = {
     "simulator": {"encoders", "ir", "truth", "run", "clock"},
     "driver": {"encoders", "ir"},
     "safety": {"safety"},
-    "recorder": set(),
+    "recorder": {"recording"},
     "experiment": {"run"},
     "monitor": set(),
 }

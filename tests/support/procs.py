@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import os
-import queue
 import shutil
-import signal
-import subprocess
 import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from services.launch.child import Child, child_env
 from services.ports import free_port
 
 MRC = shutil.which("mrc", path=str(Path(sys.executable).parent)) or "mrc"
@@ -31,35 +28,21 @@ def wait_until(pred: Callable[[], bool], timeout: float, what: str, poll: float 
 
 
 class Proc:
-    """A subprocess whose stdout and stderr lines are collected by reader threads."""
+    """A child process (services.launch.child.Child) whose stdout and stderr lines are
+    collected; the environment is the test's with every MRC_* setting dropped, plus `env`."""
 
     def __init__(self, args: Sequence[str], name: str, env: dict[str, str] | None = None) -> None:
         self.name = name
         self.args = list(args)
-        full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
-        self.popen = subprocess.Popen(
-            self.args,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            env=full_env,
-            start_new_session=True,
-        )
         self.out: list[str] = []
         self.err: list[str] = []
-        self._lines: queue.Queue[tuple[str, str]] = queue.Queue()
         self._lock = threading.Lock()
-        for stream, sink, tag in (
-            (self.popen.stdout, self.out, "out"),
-            (self.popen.stderr, self.err, "err"),
-        ):
-            threading.Thread(target=self._pump, args=(stream, sink, tag), daemon=True).start()
+        self.child = Child(name, self.args, env=child_env(env), on_line=self._line)
+        self.popen = self.child.popen
 
-    def _pump(self, stream: object, sink: list[str], tag: str) -> None:
-        assert stream is not None
-        for line in stream:  # type: ignore[attr-defined]
-            with self._lock:
-                sink.append(line.rstrip("\n"))
+    def _line(self, stream: str, text: str) -> None:
+        with self._lock:
+            (self.out if stream == "out" else self.err).append(text)
 
     def lines(self, which: str = "out") -> list[str]:
         with self._lock:
@@ -74,9 +57,6 @@ class Proc:
                 if pred(line):
                     found.append(line)
                     return True
-            if self.popen.poll() is not None:
-                # Drain what the pumps still hold before giving up.
-                return False
             return False
 
         try:
@@ -89,27 +69,19 @@ class Proc:
         return found[0]
 
     def alive(self) -> bool:
-        return self.popen.poll() is None
+        return self.child.alive()
 
     def signal(self, sig: int) -> None:
+        """`sig` to the process alone (SIGSTOP a service, say), not to its group."""
         if self.alive():
             self.popen.send_signal(sig)
 
     def stop(self, timeout: float = 10.0) -> int:
-        """SIGINT, then SIGKILL after `timeout` s; the exit code."""
-        if self.alive():
-            self.popen.send_signal(signal.SIGINT)
-            try:
-                self.popen.wait(timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.popen.pid, signal.SIGKILL)
-                self.popen.wait(5)
-        return int(self.popen.returncode)
+        """SIGINT to its group, then SIGTERM and SIGKILL after deadlines; the exit code."""
+        return self.child.stop(timeout=timeout, term_timeout=5.0)
 
     def kill(self) -> None:
-        if self.alive():
-            os.killpg(self.popen.pid, signal.SIGKILL)
-            self.popen.wait(5)
+        self.child.kill()
 
 
 def mrc(*args: str, name: str | None = None, env: dict[str, str] | None = None) -> Proc:

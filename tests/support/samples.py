@@ -62,6 +62,9 @@ SAMPLES: dict[str, m.Message] = {
         seed=7,
         kind="start",
     ),
+    "recording": m.RecordingEvent(
+        seq=1, t=2.5, kind="closed", path="/data/runs/op3-a2.mcap", run_id="op3-a2"
+    ),
     "clock": m.ClockTick(seq=5, t=0.005, tick=5, dt=0.001),
     "done": m.TickDone(seq=5, t=0.005, tick=5, service="controller"),
 }

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import logging
+import time
 
 import pytest
 
 from schemas import messages as m
 from schemas.codec import encode
 from services.bus import Latest, MemoryBus, Queued
-from services.runner import Node, NodeSettings, StopFlag, run_loop
+from services.runner import Node, NodeSettings, Rate
 
 
 def make_node(bus: MemoryBus, name: str = "test") -> Node:
@@ -107,25 +108,13 @@ def test_latest_and_queued_helpers() -> None:
     assert len(q) == 1
 
 
-class _Counter:
-    name = "counter"
-
-    def __init__(self) -> None:
-        self.steps = 0
-
-    def setup(self, node: Node) -> None:
-        pass
-
-    def step(self, node: Node) -> None:
-        self.steps += 1
-
-    def teardown(self, node: Node) -> None:
-        pass
-
-
-def test_run_loop_fixed_rate_counts_ticks() -> None:
-    svc = _Counter()
-    node = make_node(MemoryBus())
-    run_loop(svc, node, StopFlag(), period=0.001, max_ticks=20)
-    assert svc.steps == 20
-    assert node.counters.ticks == 20
+def test_rate_keeps_absolute_deadlines_and_counts_a_late_wake() -> None:
+    rate = Rate(0.002)
+    t0 = time.monotonic()
+    assert all(rate.sleep() for _ in range(10))
+    assert time.monotonic() - t0 >= 10 * 0.002 - 1e-4  # never early
+    assert rate.deadline == pytest.approx(t0 + 0.02, abs=1e-3)
+    rate.deadline = time.monotonic() - 0.01  # the loop stalled for five periods
+    assert not rate.sleep()  # a miss, re-anchored on now rather than five quick ticks
+    assert rate.deadline >= time.monotonic() - 0.002
+    assert rate.sleep()

@@ -88,7 +88,8 @@ def events() -> list[tuple[str, str, str]]:
 
 def routing(tmp_path: Path, events: list[tuple[str, str, str]], **kw: Any) -> Routing:
     return Routing(
-        RoutingOptions(out=tmp_path, **kw), lambda k, p, d: events.append((k, p.name, d))
+        RoutingOptions(out=tmp_path, **kw),
+        lambda e: events.append((e.kind, e.path.name, e.detail)),
     )
 
 

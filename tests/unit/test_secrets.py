@@ -140,7 +140,7 @@ def spec_with_secrets(tmp_path: Path, x_secure: str) -> tuple[Path, dict[str, st
               secure: {x_secure}
             services:
               controller: {{command: [controller], environment: {{MRC_USER: shell}}}}
-              stick: {{command: [stick], depends_on: [controller]}}
+              stick: {{command: [stick], depends_on: [controller], environment: [MRC_PASSWORD]}}
               viewer: {{command: [echo, stick]}}
             """
         )
@@ -156,8 +156,9 @@ def test_secure_plan_gives_each_service_its_user_and_the_router_its_folder(
         "{router_config: sec.json5, env_file: secrets/credentials.env, watcher: monitor,"
         " users: {viewer: recorder}}",
     )
-    spec = load_compose(compose, {})
-    plan = plan_launch(spec, EP, mrc=MRC, environ={"MRC_PASSWORD": "from-shell"}, secure=True)
+    shell = {"MRC_PASSWORD": "from-shell"}
+    spec = load_compose(compose, shell)
+    plan = plan_launch(spec, EP, mrc=MRC, environ=shell, secure=True)
     router = plan.process("router")
     assert router.argv[-2:] == ("--config", str(tmp_path / "sec.json5"))
     assert router.cwd == tmp_path  # the config's `secrets/passwords.txt` resolves from here
@@ -165,10 +166,12 @@ def test_secure_plan_gives_each_service_its_user_and_the_router_its_folder(
         env = plan.process(name).env
         assert (env["MRC_USER"], env["MRC_PASSWORD"]) == (user, pw[user])
     assert (plan.watch_user, plan.watch_password) == ("monitor", pw["monitor"])
-    # Without --secure nothing changes: the file's and the shell's values pass through.
-    plain = plan_launch(spec, EP, mrc=MRC, environ={"MRC_PASSWORD": "from-shell"})
+    # Without --secure nothing changes: the file's values, and the shell's where the file
+    # passes them on (`environment: [MRC_PASSWORD]`); no other MRC_* setting leaks through.
+    plain = plan_launch(spec, EP, mrc=MRC, environ=shell)
     assert plain.process("controller").env["MRC_USER"] == "shell"
     assert plain.process("stick").env["MRC_PASSWORD"] == "from-shell"
+    assert "MRC_PASSWORD" not in plain.process("controller").env
     assert plain.process("router").cwd is None
     assert plain.watch_user is None
 
