@@ -108,3 +108,27 @@ def parse_alive(key_expr: str) -> tuple[str, str] | None:
     if len(parts) == 4 and parts[0] == ROOT and parts[2] == "alive":
         return parts[1], parts[3]
     return None
+
+
+def robot_of(key_expr: str) -> str:
+    """The robot chunk of a concrete key `mrc/{robot}/...`, without checking the rest: for
+    paths that run once per message on keys a subscription already matched."""
+    root, _, rest = key_expr.partition("/")
+    robot, sep, _ = rest.partition("/")
+    if root != ROOT or not sep or not robot:
+        raise UnknownTopicError(f"key expression '{key_expr}' is not of the form mrc/<robot>/...")
+    return robot
+
+
+def parts_of(key_expr: str, t: Topic) -> dict[str, str]:
+    """The values of `t`'s placeholders other than the robot in a concrete key of `t`
+    (`{"service": "stick"}` for `mrc/r1/done/stick`)."""
+    names = t.template.split("/")
+    values = key_expr.split("/")
+    if len(names) != len(values):
+        raise UnknownTopicError(f"key expression '{key_expr}' is not a key of topic '{t.name}'")
+    return {
+        n[1:-1]: v
+        for n, v in zip(names, values, strict=True)
+        if n.startswith("{") and n != "{robot}"
+    }

@@ -24,7 +24,7 @@ from collections.abc import Callable, Mapping
 
 from schemas.errors import MrcError
 from schemas.messages import ClockTick, TickDone
-from schemas.topics import alive_key
+from schemas.topics import alive_key, alive_wildcard, parse_alive, topic
 from services.runner import Node, StopFlag, TopicPublisher
 
 
@@ -70,7 +70,7 @@ class LockstepMaster:
             "done",
             TickDone,
             delivery="latest",
-            key_expr=f"mrc/{group}/done/*",
+            key_expr=topic("done").wildcard(group),
             on_message=self._on_done,
         )
 
@@ -80,11 +80,13 @@ class LockstepMaster:
         lock = threading.Lock()
 
         def on_alive(key: str, up: bool) -> None:
-            service = key.rsplit("/", 1)[-1]
+            parsed = parse_alive(key)
+            if parsed is None:
+                return
             with lock:
-                (alive.add if up else alive.discard)(service)
+                (alive.add if up else alive.discard)(parsed[1])
 
-        handle = self._node.bus.watch_alive(f"mrc/{self.group}/alive/*", on_alive)
+        handle = self._node.bus.watch_alive(alive_wildcard(self.group), on_alive)
         try:
             deadline = time.monotonic() + timeout
             while not stop:
@@ -196,7 +198,7 @@ class LockstepFollower:
             "clock",
             ClockTick,
             delivery="latest",
-            key_expr=f"mrc/{group}/clock",
+            key_expr=topic("clock").key(group),
             on_message=self._handle,
         )
 

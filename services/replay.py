@@ -13,7 +13,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from schemas.errors import LogError, UnknownTopicError
-from schemas.topics import TOPICS, parse_key
+from schemas.topics import TOPICS, parse_key, parts_of
 from services.bus.base import Bus, Publisher
 
 
@@ -64,9 +64,7 @@ def _target(key: str, topics: set[str] | None, robot: str | None) -> tuple[str, 
         return None
     if robot is None or robot == old_robot:
         return t.name, key
-    parts = key.split("/")
-    extra = {"service": parts[3]} if "{service}" in t.template else {}
-    return t.name, t.key(robot, **extra)
+    return t.name, t.key(robot, **parts_of(key, t))
 
 
 def replay(

@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from schemas import messages as m
 from schemas.codec import decode_as, encode
 from schemas.errors import DecodeError
-from schemas.topics import DEFAULT_ROBOT, alive_key, topic
+from schemas.topics import DEFAULT_ROBOT, alive_key, robot_of, topic
 from services.bus.base import Bus, Handle, Publisher, Queued
 from services.bus.settings import BusSettings
 from services.priority import MAX_PRIORITY, realtime
@@ -199,7 +199,7 @@ class Node:
         accept = robots if callable(robots) else None
 
         def on_payload(key: str, payload: bytes) -> None:
-            robot = key.split("/", 2)[1]
+            robot = robot_of(key)
             if accept is not None and not accept(robot):
                 return
             try:
@@ -315,16 +315,20 @@ class Rate:
         return True
 
 
+SLEEP_OVERSHOOT = 80e-6  # s: about what time.sleep oversleeps on Linux
+SPIN_BELOW = 100e-6  # s: closer to the deadline than this, spin instead of sleeping
+
+
 def sleep_until(deadline: float) -> None:
-    # Sleep to ~80 µs short of the deadline (time.sleep overshoots by 50-100 µs), then spin
-    # the rest. Spinning longer would burn up to half a core per 1 kHz loop, which on a small
-    # machine starves the router and the other services more than it steadies the period.
+    """Sleep to just short of `deadline`, then spin the rest. Spinning longer would burn a
+    large share of a core per 1 kHz loop, which on a small machine starves the router and
+    the other services more than it steadies the period."""
     while True:
         remaining = deadline - time.monotonic()
         if remaining <= 0:
             return
-        if remaining > 0.0001:
-            time.sleep(remaining - 0.00008)
+        if remaining > SPIN_BELOW:
+            time.sleep(remaining - SLEEP_OVERSHOOT)
 
 
 def run_node(

@@ -1,4 +1,4 @@
-"""Load one trial log (MCAP, /work/briefs/mcap_format.md) into messages and arrays."""
+"""Load one trial log (MCAP, docs/log-format.md) into messages and arrays."""
 
 from __future__ import annotations
 

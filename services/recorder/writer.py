@@ -1,4 +1,4 @@
-"""One MCAP log file in the mrc format (/work/briefs/mcap_format.md): lazy schemas and
+"""One MCAP log file in the mrc format (docs/log-format.md): lazy schemas and
 channels per key, run metadata, the course attachment, the recorder's closing record."""
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict
 
 from schemas.config import Config
 from schemas.messages import RunEvent, SafetyEvent, TruthState
-from schemas.topics import parse_alive
+from schemas.topics import alive_wildcard, parse_alive, robot_of, topic
 from services.bus.base import Heard
 from services.runner import Node, StopFlag, TopicPublisher
 from services.safety.rules import Occurrence, Phase, SafetyRules, StaleWatch
@@ -81,11 +81,11 @@ class SafetyMonitor:
         # sample: polled ring channels cost nothing per message (encoders and motor come at
         # 1 kHz per robot; a callback each was a sixth of a core).
         self._heard = [
-            (name, node.bus.heard(f"mrc/*/{name}", HEARD_CAPACITY))
+            (name, node.bus.heard(topic(name).wildcard("*"), HEARD_CAPACITY))
             for name in (STALE_TOPICS if self.s.stale else ())
             if name != "truth"
         ]
-        node.bus.watch_alive("mrc/*/alive/*", self._on_alive)
+        node.bus.watch_alive(alive_wildcard("*"), self._on_alive)
 
     def _robot(self, name: str) -> _Robot:
         r = self._robots.get(name)
@@ -116,7 +116,7 @@ class SafetyMonitor:
     def _take_heard(self, now_wall: float) -> None:
         """Mark what was heard since the last check as seen now (caller holds the lock)."""
         for name, heard in self._heard:
-            for robot in {k.split("/")[1] for k in heard.drain() if k.count("/") == 2}:
+            for robot in {robot_of(k) for k in heard.drain()}:
                 if not self.s.robots or robot in self.s.robots:
                     self._robot(robot).stale.seen(name, now_wall)
 
@@ -172,8 +172,8 @@ class SafetyMonitor:
                 occ = r.stale.check(now_wall)
                 t = r.now(now)
                 self._emit(r, [dataclasses.replace(o, t=t) for o in occ])
-                for topic in ESTOP_ON_STALE:
-                    self._set_estop(r, f"stale:{topic}", topic in r.stale.stale, t)
+                for name in ESTOP_ON_STALE:
+                    self._set_estop(r, f"stale:{name}", name in r.stale.stale, t)
 
     def run(self, node: Node, stop: StopFlag) -> None:
         while not stop:

@@ -1,4 +1,4 @@
-"""Synthetic trial logs in the format of /work/briefs/mcap_format.md, written with mcap directly.
+"""Synthetic trial logs in the format of docs/log-format.md, written with mcap directly.
 
 A trial drives straight along +x on a straight corridor at a constant speed, so its goal
 crossing, collisions, topple and slips are known in closed form.
