@@ -163,6 +163,9 @@ class SafetyEvent(Message):
     value: Finite | None = None
 
 
+RunKind = Literal["start", "goal", "abort", "timeout", "end"]
+
+
 class RunEvent(Message):
     """Run lifecycle from the experiment driver: start, goal (line crossed), abort, timeout, end."""
 
@@ -171,7 +174,7 @@ class RunEvent(Message):
     condition: Condition
     course: str
     seed: int
-    kind: Literal["start", "goal", "abort", "timeout", "end"]
+    kind: RunKind
     detail: str = ""
     # On `start` only, so that a log is self-contained: the course file's text, the whole
     # configuration as JSON, and the software version that ran the trial.

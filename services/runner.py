@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from schemas import messages as m
 from schemas.codec import decode_as, encode
 from schemas.errors import DecodeError
-from schemas.topics import DEFAULT_ROBOT, alive_key, robot_of, topic
+from schemas.topics import DEFAULT_ROBOT, Topic, alive_key, robot_of, topic
 from services.bus.base import Bus, Handle, Publisher, Queued
 from services.bus.settings import BusSettings
 from services.priority import MAX_PRIORITY, realtime
@@ -156,19 +156,15 @@ class Node:
 
         `on_message` runs in the bus's thread, for a service that must react at once.
         """
-        t = topic(name)
-        if t.model is not model and not issubclass(model, t.model):
-            raise TypeError(f"topic '{name}' carries {t.model.__name__}, not {model.__name__}")
+        t = self._checked(name, model)
         sub: Subscription[M] = Subscription(name, delivery)
         expr = key_expr or t.wildcard(self.robot)
+        accept = self._decoder(name, model)
 
         def on_payload(key: str, payload: bytes) -> None:
-            try:
-                msg = decode_as(model, payload, key)
-            except DecodeError as exc:
-                self._reject(name, exc)
+            msg = accept(key, payload)
+            if msg is None:
                 return
-            self.counters.bump(self.counters.received, name)
             sub._push(msg)
             if on_message is not None:
                 on_message(msg)
@@ -192,22 +188,17 @@ class Node:
         filtered by Zenoh and never reaches Python), a predicate over robot ids applied to
         every robot's messages, or None for every robot.
         """
-        t = topic(name)
-        if t.model is not model and not issubclass(model, t.model):
-            raise TypeError(f"topic '{name}' carries {t.model.__name__}, not {model.__name__}")
-
-        accept = robots if callable(robots) else None
+        t = self._checked(name, model)
+        wanted = robots if callable(robots) else None
+        accept = self._decoder(name, model)
 
         def on_payload(key: str, payload: bytes) -> None:
             robot = robot_of(key)
-            if accept is not None and not accept(robot):
+            if wanted is not None and not wanted(robot):
                 return
-            try:
-                msg = decode_as(model, payload, key)
-            except DecodeError as exc:
-                self._reject(name, exc)
+            msg = accept(key, payload)
+            if msg is None:
                 return
-            self.counters.bump(self.counters.received, name)
             on_message(robot, msg)
             self._wake.set()
 
@@ -218,6 +209,28 @@ class Node:
         handles = [self.bus.subscribe(t.wildcard(r), on_payload) for r in robots]
         self._handles.extend(handles)
         return _Handles(handles)
+
+    @staticmethod
+    def _checked(name: str, model: type[M]) -> Topic:
+        t = topic(name)
+        if t.model is not model and not issubclass(model, t.model):
+            raise TypeError(f"topic '{name}' carries {t.model.__name__}, not {model.__name__}")
+        return t
+
+    def _decoder(self, name: str, model: type[M]) -> Callable[[str, bytes], M | None]:
+        """Validate a payload of topic `name`: the message, counted as received, or None,
+        counted and logged as rejected."""
+
+        def decode(key: str, payload: bytes) -> M | None:
+            try:
+                msg = decode_as(model, payload, key)
+            except DecodeError as exc:
+                self._reject(name, exc)
+                return None
+            self.counters.bump(self.counters.received, name)
+            return msg
+
+        return decode
 
     def _reject(self, name: str, exc: DecodeError) -> None:
         n = self.counters.bump(self.counters.rejected, name)

@@ -12,7 +12,7 @@ from functools import cached_property
 
 from schemas.config import Config
 from schemas.course import Course, load_course_text
-from schemas.messages import Condition, RunEvent
+from schemas.messages import Condition, RunEvent, RunKind
 
 _PURPOSES = {"ir": 1, "operator": 2, "plant": 3}
 
@@ -45,7 +45,8 @@ class TrialSpec:
             return [self.seed, _crc(self.operator), _PURPOSES[purpose]]
         return [self.seed, _crc(self.operator), _crc(self.condition), _PURPOSES[purpose]]
 
-    def start_event(self, seq: int, t: float, cfg: Config, software: str) -> RunEvent:
+    def event(self, kind: RunKind, seq: int, t: float, detail: str = "") -> RunEvent:
+        """This trial's `run` event of `kind` (goal, timeout, abort, end)."""
         return RunEvent(
             seq=seq,
             t=t,
@@ -54,10 +55,19 @@ class TrialSpec:
             condition=self.condition,
             course=self.course_name,
             seed=self.seed,
-            kind="start",
-            course_text=self.course_text,
-            config_json=cfg.model_dump_json(),
-            software=software,
+            kind=kind,
+            detail=detail,
+        )
+
+    def start_event(self, seq: int, t: float, cfg: Config, software: str) -> RunEvent:
+        """The `start` event, with what makes a log self-contained: course text, the whole
+        configuration and the software version."""
+        return self.event("start", seq, t).model_copy(
+            update={
+                "course_text": self.course_text,
+                "config_json": cfg.model_dump_json(),
+                "software": software,
+            }
         )
 
     @classmethod

@@ -280,17 +280,8 @@ class Study:
             for t in trials:
                 end = self._watch.ends[t.robot]
                 place = self.plan.position[t.run_id]
-                ev = RunEvent(
-                    seq=1,
-                    t=end.t,
-                    run_id=t.run_id,
-                    operator=t.operator,
-                    condition=t.condition,
-                    course=t.course_name,
-                    seed=t.seed,
-                    kind="end",
-                    detail=f"{end.kind}; round {j + 1}, position {place} in the operator's order",
-                )
+                why = f"{end.kind}; round {j + 1}, position {place} in the operator's order"
+                ev = t.event("end", 1, end.t, why)
                 bus.put(key("run", t.robot), encode(ev))
         finally:
             for c in reversed(round_children):

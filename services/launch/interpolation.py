@@ -91,18 +91,25 @@ def interpolate_tree(node: Any, variables: Mapping[str, str], source: str, where
     return node
 
 
-def read_env_file(path: Path) -> dict[str, str]:
-    """`KEY=VALUE` lines of a compose `.env` file (comments, blanks, `export ` and quotes ok)."""
+def data_lines(path: Path) -> list[tuple[int, str, str]]:
+    """(line number, stripped line, raw line) of each line of a small text file that is
+    neither blank nor a `#` comment; an unreadable file is a ConfigError naming it."""
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(str(path), "<file>", f"cannot read: {exc.strerror or exc}") from exc
+    return [
+        (lineno, raw.strip(), raw)
+        for lineno, raw in enumerate(text.splitlines(), 1)
+        if raw.strip() and not raw.strip().startswith("#")
+    ]
+
+
+def read_env_file(path: Path) -> dict[str, str]:
+    """`KEY=VALUE` lines of a compose `.env` file (comments, blanks, `export ` and quotes ok)."""
     values: dict[str, str] = {}
-    for lineno, raw in enumerate(text.splitlines(), 1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        line = line.removeprefix("export ").strip()
+    for lineno, stripped, raw in data_lines(path):
+        line = stripped.removeprefix("export ").strip()
         key, sep, value = line.partition("=")
         key = key.strip()
         if not sep or VARIABLE_NAME.fullmatch(key) is None:

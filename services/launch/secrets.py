@@ -14,6 +14,7 @@ import zenoh
 
 from schemas.errors import ConfigError
 from services.bus.settings import password_var
+from services.launch.interpolation import data_lines
 
 PASSWORDS_FILE = "passwords.txt"  # `user:password` lines: the router's usrpwd dictionary_file
 ENV_FILE = "credentials.env"  # MRC_PASSWORD_<USER>=...: what `mrc up --secure` hands out
@@ -60,15 +61,8 @@ def acl_users(router_config: Path) -> tuple[str, ...]:
 
 def read_passwords(path: Path) -> dict[str, str]:
     """The `user:password` lines of a dictionary file (as zenoh reads them)."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(str(path), "<file>", f"cannot read: {exc.strerror or exc}") from exc
     out: dict[str, str] = {}
-    for lineno, raw in enumerate(text.splitlines(), 1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
+    for lineno, line, _raw in data_lines(path):
         user, sep, pw = line.partition(":")
         if not sep or not user.strip() or not pw.strip():
             raise ConfigError(str(path), f"line {lineno}", "expected user:password")

@@ -21,6 +21,7 @@ from schemas.messages import (
     IrScan,
     MotorCommand,
     RunEvent,
+    RunKind,
     SafetyEvent,
     TruthState,
 )
@@ -250,21 +251,8 @@ class SimulatorService:
             elif t >= limit - 1e-9:
                 self._end(r, "timeout", t, f"time limit {limit:g} s reached")
 
-    def _end(self, r: _Robot, kind: str, t: float, detail: str) -> None:
-        s = r.spec
-        r.run.put(
-            RunEvent(
-                seq=r.run.next_seq(),
-                t=t,
-                run_id=s.run_id,
-                operator=s.operator,
-                condition=s.condition,
-                course=s.course_name,
-                seed=s.seed,
-                kind=kind,  # type: ignore[arg-type]
-                detail=detail,
-            )
-        )
+    def _end(self, r: _Robot, kind: RunKind, t: float, detail: str) -> None:
+        r.run.put(r.spec.event(kind, r.run.next_seq(), t, detail))
         r.active, r.ended = False, kind
 
     def all_ended(self) -> bool:

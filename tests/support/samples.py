@@ -68,3 +68,22 @@ SAMPLES: dict[str, m.Message] = {
     "clock": m.ClockTick(seq=5, t=0.005, tick=5, dt=0.001),
     "done": m.TickDone(seq=5, t=0.005, tick=5, service="controller"),
 }
+
+
+def run_event(run_id: str, kind: m.RunKind, seq: int = 0, t: float = 0.0) -> m.RunEvent:
+    """A `run` event of operator 1, a3, on the corridor (the sample's other fields)."""
+    return m.RunEvent(
+        seq=seq,
+        t=t,
+        run_id=run_id,
+        operator="1",
+        condition="a3",
+        course="corridor",
+        seed=1,
+        kind=kind,
+    )
+
+
+def truth(seq: int, t: float, x: float = 0.0) -> m.TruthState:
+    """The truth sample at `seq`, `t` and `x`."""
+    return SAMPLES["truth"].model_copy(update={"seq": seq, "t": t, "x": x})  # type: ignore[return-value]

@@ -15,25 +15,13 @@ from schemas.codec import encode
 from services.bus import MemoryBus, Queued
 from services.recorder.node import Recorder, RecorderSettings
 from services.runner import Node, NodeSettings, StopFlag
+from tests.support.samples import run_event
 
 
 def stopped() -> StopFlag:
     stop = StopFlag()
     stop.set()
     return stop
-
-
-def run(run_id: str, kind: str, seq: int = 0) -> m.RunEvent:
-    return m.RunEvent(
-        seq=seq,
-        t=0.0,
-        run_id=run_id,
-        operator="1",
-        condition="a3",
-        course="corridor",
-        seed=1,
-        kind=kind,  # type: ignore[arg-type]
-    )
 
 
 def stick(seq: int) -> bytes:
@@ -53,9 +41,9 @@ def test_service_records_everything_and_closes_on_teardown(tmp_path: Path) -> No
     for s in range(500):
         bus.put("mrc/r1/stick", stick(s))
     bus.put("mrc/r2/motor", encode(m.MotorCommand(seq=0, t=0.0, torque_l=0.0, torque_r=0.0)))
-    bus.put("mrc/r1/run", encode(run("T1", "start")))
+    bus.put("mrc/r1/run", encode(run_event("T1", "start")))
     bus.put("mrc/r1/stick", stick(500))
-    bus.put("mrc/r1/run", encode(run("T1", "end", seq=1)))
+    bus.put("mrc/r1/run", encode(run_event("T1", "end", seq=1)))
     rec.run(node, stopped())  # what the bus holds is written before the files close
     node.close()
     rolling, trial = sorted(tmp_path.iterdir(), key=lambda p: p.name.startswith("T1"))

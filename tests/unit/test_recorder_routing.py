@@ -15,25 +15,19 @@ from schemas.codec import encode
 from schemas.config import Config
 from schemas.course import course_path
 from services.recorder.routing import Routing, RoutingOptions, safe_stem
+from tests.support.samples import run_event
+from tests.support.samples import truth as sample_truth
 
 COURSE_TEXT = course_path("corridor").read_text()
 
 
-def run(robot_run: str, kind: str, seq: int = 0, t: float = 0.0) -> bytes:
-    return encode(
-        m.RunEvent(
-            seq=seq,
-            t=t,
-            run_id=robot_run,
-            operator="1",
-            condition="a3",
-            course="corridor",
-            seed=1,
-            kind=kind,  # type: ignore[arg-type]
-            course_text=COURSE_TEXT if kind == "start" else "",
-            config_json=Config().model_dump_json() if kind == "start" else "",
+def run(robot_run: str, kind: m.RunKind, seq: int = 0, t: float = 0.0) -> bytes:
+    ev = run_event(robot_run, kind, seq, t)
+    if kind == "start":
+        ev = ev.model_copy(
+            update={"course_text": COURSE_TEXT, "config_json": Config().model_dump_json()}
         )
-    )
+    return encode(ev)
 
 
 def stick(seq: int, t: float = 0.0) -> bytes:
@@ -41,24 +35,7 @@ def stick(seq: int, t: float = 0.0) -> bytes:
 
 
 def truth(seq: int, t: float, x: float = 0.0) -> bytes:
-    return encode(
-        m.TruthState(
-            seq=seq,
-            t=t,
-            x=x,
-            y=0.0,
-            phi=0.1,
-            v=0.0,
-            omega=0.0,
-            accel=0.0,
-            lat_accel=0.0,
-            tilt=0.0,
-            slide=0.0,
-            toppled=False,
-            contact=False,
-            clearance=0.2,
-        )
-    )
+    return encode(sample_truth(seq, t, x))
 
 
 def read(path: Path) -> dict[str, Any]:
