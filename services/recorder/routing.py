@@ -44,11 +44,19 @@ class KeyInfo:
     model: type[m.Message]
 
 
+# The recorder's own announcements describe its files; recording them would have every file
+# announce itself into another (a rolling file for each trial's close).
+NOT_RECORDED = frozenset({"recording"})
+
+
 def key_info(key: str) -> KeyInfo | None:
-    """KeyInfo of a registered key, None for anything else (liveliness, unknown)."""
+    """KeyInfo of a key to record, None for anything else (liveliness, unknown, the
+    recorder's own announcements)."""
     try:
         robot, topic = parse_key(key)
     except UnknownTopicError:
+        return None
+    if topic.name in NOT_RECORDED:
         return None
     return KeyInfo(robot, topic.name, topic.model)
 

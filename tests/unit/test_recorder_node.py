@@ -14,6 +14,7 @@ from schemas import messages as m
 from schemas.codec import encode
 from services.bus import MemoryBus, Queued
 from services.recorder.node import Recorder, RecorderSettings
+from services.recorder.routing import ROLLING_PREFIX
 from services.runner import Node, NodeSettings, StopFlag
 from tests.support.samples import run_event
 
@@ -47,6 +48,7 @@ def test_service_records_everything_and_closes_on_teardown(tmp_path: Path) -> No
     rec.run(node, stopped())  # what the bus holds is written before the files close
     node.close()
     rolling, trial = sorted(tmp_path.iterdir(), key=lambda p: p.name.startswith("T1"))
+    assert rolling.name.startswith(ROLLING_PREFIX)
     assert trial.name == "T1.mcap"
     assert [k for k, _ in files] == ["opened", "opened", "closed", "closed"]
     announced = heard.drain()
@@ -75,10 +77,8 @@ def test_service_records_everything_and_closes_on_teardown(tmp_path: Path) -> No
         meta = {md.name: md.metadata for md in reader.iter_metadata()}
     assert seqs == list(range(500))
     received = json.loads(meta["mrc.recorder"]["received"])
-    assert (received["mrc/r1/stick"], received["mrc/r2/motor"]) == (500, 1)
-    assert received["mrc/r1/recording"] >= 1  # its own announcements are messages too
-    counted = node.counters.received
-    assert (counted["stick"], counted["motor"], counted["run"]) == (501, 1, 2)
+    assert received == {"mrc/r1/stick": 500, "mrc/r2/motor": 1}  # not its own announcements
+    assert node.counters.received == {"stick": 501, "motor": 1, "run": 2}
 
 
 def test_a_full_bus_queue_drops_the_oldest_and_the_file_shows_them_missing(

@@ -15,7 +15,7 @@ from schemas.codec import encode
 from schemas.config import Config
 from schemas.course import course_path
 from services.recorder.routing import Routing, RoutingOptions, safe_stem
-from tests.support.samples import run_event
+from tests.support.samples import SAMPLES, run_event
 from tests.support.samples import truth as sample_truth
 
 COURSE_TEXT = course_path("corridor").read_text()
@@ -127,6 +127,7 @@ def test_gaps_rejections_and_ignored_keys(
     r.handle(3, "mrc/r1/stick", encode(m.MotorCommand(seq=6, t=0.0, torque_l=0, torque_r=0)))
     r.handle(3, "mrc/r1/run", b'{"seq": 1, "t": 0.0, "kind": "start"}')  # invalid run event
     r.handle(3, "mrc/r1/bogus", b"{}")  # not in the registry: not a channel
+    r.handle(3, "mrc/r1/recording", encode(SAMPLES["recording"]))  # the recorder's own word
     r.handle(4, "mrc/r1/stick", stick(0))  # publisher restart: not a gap
     r.handle(4, "mrc/r1/stick", stick(1))
     r.close_all()
@@ -137,7 +138,8 @@ def test_gaps_rejections_and_ignored_keys(
     assert json.loads(rec["rejected"]) == {"mrc/r1/stick": 3, "mrc/r1/run": 1}
     assert json.loads(rec["received"]) == {"mrc/r1/stick": 9, "mrc/r1/run": 2}
     assert "mrc/r1/bogus" not in got["topics"]
-    assert r.totals.ignored == 1
+    assert "mrc/r1/recording" not in got["topics"]
+    assert r.totals.ignored == 2
     assert r.totals.restarts == 1
 
 
