@@ -9,6 +9,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Stick = Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+# Encoder counts as a driver's 64-bit counter holds them (and numpy can carry).
+Count = Annotated[int, Field(ge=-(2**63), le=2**63 - 1)]
 Condition = Literal["a1", "a2", "a3", "a4"]
 CONDITIONS: tuple[Condition, ...] = ("a1", "a2", "a3", "a4")
 
@@ -56,8 +58,8 @@ class EncoderReading(Message):
     when the driver cannot tell.
     """
 
-    count_l: int
-    count_r: int
+    count_l: Count
+    count_r: Count
     torque_l: Finite | None = None
     torque_r: Finite | None = None
 

@@ -352,7 +352,7 @@ def run_node(
 ) -> Counters:
     """Run `service` as its own node until SIGINT/SIGTERM (or `stop`) or its work is done:
     real-time priority, the bus, setup, the liveliness token, run, then a clean close."""
-    stop = stop or StopFlag()
+    stop = stop if stop is not None else StopFlag()  # an unset flag is falsy
     stop.install()
     realtime(settings.rt_priority, settings.name)  # before the bus starts its threads
     bus = bus_factory(settings.bus)

@@ -90,13 +90,15 @@ class _Publisher:
 
 @dataclass
 class MemoryBus:
-    """Delivers each put to every matching subscriber, in the caller's thread."""
+    """Delivers each put to every matching subscriber, in the caller's thread, in the order
+    of the puts (a put from inside a callback is delivered after the current one)."""
 
     subs: list[_Sub] = field(default_factory=list)
     polls: list[_Polled] = field(default_factory=list)
     watches: list[_Watch] = field(default_factory=list)
     tokens: dict[str, int] = field(default_factory=dict)
     _lock: threading.RLock = field(default_factory=threading.RLock)
+    _delivering: threading.local = field(default_factory=threading.local)
 
     def publisher(self, key: str, *, express: bool = False) -> _Publisher:
         return _Publisher(key, self)
@@ -107,8 +109,25 @@ class MemoryBus:
             for p in self.polls:
                 if matches(p.key_expr, key):
                     p.samples.append((key, bytes(payload)))
-        for s in targets:
-            s.callback(key, bytes(payload))
+        # A callback that puts (a lockstep done that steps the master) must not have its
+        # message overtake the one being delivered: as on a real bus, every subscriber sees
+        # messages in the order they were put. Puts made while this thread delivers wait
+        # their turn.
+        pending: collections.deque[tuple[list[_Sub], str, bytes]] | None = getattr(
+            self._delivering, "pending", None
+        )
+        item = (targets, key, bytes(payload))
+        if pending is not None:
+            pending.append(item)
+            return
+        pending = self._delivering.pending = collections.deque([item])
+        try:
+            while pending:
+                subs, k, data = pending.popleft()
+                for sub in subs:
+                    sub.callback(k, data)
+        finally:
+            self._delivering.pending = None
 
     def heard(self, key_expr: str, capacity: int) -> _Heard:
         return _Heard(self.polled(key_expr, capacity))

@@ -400,6 +400,7 @@ class Supervisor:
             on_step=lambda sig: self._log(f"{name} still running: {sig}"),
         )
         run.done.wait(10.0)
+        c.state, c.code = "exited", run.code
         self._log(f"{name} stopped ({_describe_code(run.code)})")
 
     def _log(self, text: str) -> None:

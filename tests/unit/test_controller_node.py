@@ -71,8 +71,7 @@ class Served:
 @contextmanager
 def serving(service: Service, settings: NodeSettings, bus: MemoryBus) -> Iterator[Served]:
     """What run_node does (setup, the liveliness token, run, close), with run in a thread and
-    the test's StopFlag, set at the end; whatever run raised is raised here. (run_node itself
-    drops a StopFlag that is not set yet: see the xfail test below.)"""
+    the test's StopFlag, set at the end; whatever run raised is raised here."""
     node = Node(settings, bus)
     service.setup(node)
     node.token()
@@ -353,25 +352,20 @@ def test_a1_reference_mass_is_m0_and_a3_follows_the_tumble_limit() -> None:
     assert a1[1].v_dot > vmax  # a1 has no tumble limit: M0 accelerates past it
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=OverflowError,
-    reason="bug: an EncoderReading whose count is outside int64 passes the schema (count_l: "
-    "int, unbounded) but raises OverflowError in ControllerService._inputs, and run() then "
-    "raises it: one such message stops the controller",
-)
 def test_an_encoder_count_outside_int64_does_not_stop_the_controller() -> None:
     bus = MemoryBus()
     motors = Inbox(bus, "motor", MotorCommand)
     svc, settings = controller()
-    with serving(svc, settings, bus):
+    with serving(svc, settings, bus) as served:
         start_run(bus, "r1")
         put_encoders(bus, 0)
-        huge = EncoderReading(seq=1, t=DT, count_l=2**63, count_r=0)
-        bus.put(key("encoders", "r1"), encode(huge))
+        # Beyond a 64-bit counter: refused by the schema, never reaches the numpy step.
+        huge = b'{"seq":1,"t":%r,"count_l":%d,"count_r":0}' % (DT, 2**63)
+        bus.put(key("encoders", "r1"), huge)
         for k in range(2, 5):
             put_encoders(bus, k)
-    assert [m.t for m in motors.msgs][-3:] == [2 * DT, 3 * DT, 4 * DT]
+    assert served.node.counters.rejected == {"encoders": 1}
+    assert [m.t for m in motors.msgs] == [0.0, 2 * DT, 3 * DT, 4 * DT]
 
 
 class Idle:
@@ -395,13 +389,6 @@ class Idle:
             pass
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="bug: run_node does `stop = stop or StopFlag()`; StopFlag.__bool__ is False until "
-    "set, so a caller's flag that is not set yet is replaced by a new one and setting it "
-    "never stops the service (only SIGINT/SIGTERM, and only in the main thread)",
-)
 def test_run_node_stops_when_the_callers_stop_flag_is_set() -> None:
     bus = MemoryBus()
     svc = Idle()

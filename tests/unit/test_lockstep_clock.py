@@ -150,7 +150,7 @@ def test_nobody_due_means_no_clock_and_no_wait() -> None:
     """Ticks at which no participant is due go on at once, without a clock message."""
     bus = MemoryBus()
     master = LockstepMaster(node(bus, "sim"), GROUP, {"slow": 10}, DT, timeout=60.0)
-    clocks = Clocks(bus)  # before the follower: see the xfail test below
+    clocks = Clocks(bus)
     _, slow = recording_follower(bus, "slow", period=10)
     with running(master, 25) as run:
         wait_until(lambda: not run.thread.is_alive(), 60.0, "the run to finish")
@@ -159,15 +159,6 @@ def test_nobody_due_means_no_clock_and_no_wait() -> None:
     assert clocks.ticks == slow == [0, 10, 20]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="bug in services/bus/memory.py: MemoryBus.put delivers re-entrantly; when a "
-    "subscriber's callback puts (a follower's done steps the master, which puts the next "
-    "clock), the subscribers after it in the list get the nested messages before the outer "
-    "one, so their order is not put order (the Bus contract and the lockstep protocol rely "
-    "on it; Zenoh keeps it)",
-)
 def test_every_subscriber_sees_the_clock_in_the_order_it_was_put() -> None:
     bus = MemoryBus()
     master = LockstepMaster(node(bus, "sim"), GROUP, {"f": 1}, DT, timeout=60.0)

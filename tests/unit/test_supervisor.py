@@ -265,6 +265,7 @@ def test_stop_follows_the_stop_order_router_last_and_escalates() -> None:
     assert out.of("polite")[-1] == "polite got SIGINT"
     assert out.of("term")[-1] == "term got SIGTERM"
     assert out.of("router")[-1] == "router got SIGINT"
+    assert {sup.state(n) for n in ("term", "polite", "stubborn", "router")} == {"exited"}
     sup.stop()  # idempotent
     assert out.own()[-1] == "router stopped (code 0)"
 
