@@ -82,6 +82,13 @@ class ServoParams:
         out: FloatArray = np.array([[same, other], [other, same]]) / self.wheel_radius**2
         return out
 
+    @cached_property
+    def wheel_accel_gains(self) -> tuple[float, float]:
+        """`accel_per_torque` as its two entries: a wheel's acceleration per N m on itself
+        and per N m on the other wheel (the matrix is symmetric with an equal diagonal)."""
+        m = self.accel_per_torque
+        return float(m[0, 0]), float(m[0, 1])
+
 
 @dataclass(frozen=True)
 class ServoState:
@@ -128,8 +135,19 @@ def feedforward_torque(p: ServoParams, v_dot: FloatArray, omega_dot: FloatArray)
 
 
 def nominal_wheel_accel(p: ServoParams, torque: FloatArray) -> FloatArray:
-    """Wheel accelerations (B, 2), rad/s², that `torque` gives the nominal robot (Eq. 1-2)."""
-    out: FloatArray = torque @ p.accel_per_torque
+    """Wheel accelerations (B, 2), rad/s², that `torque` gives the nominal robot (Eq. 1-2).
+
+    Products and a sum, not `torque @ accel_per_torque`: numpy hands a matmul to BLAS, and
+    the routine it picks (gemv for one row, gemm for more) and the kernel BLAS then runs
+    (fused multiply-adds or not, blocked by size and CPU) follow the shape of the whole
+    batch, so a robot's accelerations changed in the last bit with the number of robots
+    beside it. Elementwise ufuncs round each product and each sum on its own, whatever the
+    batch size, the row or the SIMD width. Own torque times the diagonal plus the other
+    wheel's times the off-diagonal: one row through the matrix, in three ufunc calls.
+    """
+    own, other = p.wheel_accel_gains
+    out: FloatArray = torque * own
+    out += torque[..., ::-1] * other
     return out
 
 

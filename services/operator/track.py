@@ -85,8 +85,7 @@ class Track:
         # The extensions beyond the ends belong to the end segments.
         lo = np.maximum(self._seg_lo[None, :], s_lo[:, None])
         hi = np.minimum(self._seg_hi[None, :], s_hi[:, None])
-        rel = xy[:, None, :] - a[None, :, :]  # (B, S, 2)
-        along = np.einsum("bsk,sk->bs", rel, self.direction)
+        along = _dot(xy, a, self.direction)  # (B, S)
         s_cand = np.minimum(np.maximum(self.s[:-1][None, :] + along, lo), np.maximum(lo, hi))
         foot = a[None] + (s_cand - self.s[:-1][None, :])[..., None] * self.direction[None]
         dist = np.hypot(*(xy[:, None, :] - foot).transpose(2, 0, 1))
@@ -121,6 +120,24 @@ class Track:
         return out
 
 
+def _dot(xy: FloatArray, a: FloatArray, e: FloatArray) -> FloatArray:
+    """(B, N): (xy[b] − a[n]) · e[n], for points xy (B, 2) and segments a (N, 2), e (N, 2).
+
+    Two products and a sum per entry, not an einsum: einsum picks its inner loop from the
+    operands' strides, which follow the batch shape (one robot collapses an axis), and its
+    contiguous loops accumulate with a fused multiply-add where the numpy build has one as
+    a baseline instruction (e.g. on ARM) while the others round the product first. A robot's
+    value would then depend on how many robots share the batch; separate ufuncs round every
+    product and the sum on their own, whatever the shape.
+    """
+    dx = xy[:, 0:1] - a[:, 0]
+    dx *= e[:, 0]
+    dy = xy[:, 1:2] - a[:, 1]
+    dy *= e[:, 1]
+    dx += dy
+    return dx
+
+
 def ray_distance(origin: FloatArray, heading: FloatArray, segs: FloatArray) -> FloatArray:
     """Distance (m) from each origin (B, 2) along `heading` (B,) to the first of `segs`
     (N, 2, 2); inf where the ray meets none."""
@@ -141,10 +158,7 @@ def clearance(xy: FloatArray, segs: FloatArray, radius: float) -> FloatArray:
     """Distance (m) from circles of `radius` at `xy` (B, 2) to the nearest of `segs`."""
     a = segs[:, 0, :]
     ab = segs[:, 1, :] - a
-    rel = xy[:, None, :] - a[None]
-    t = np.minimum(
-        np.maximum(np.einsum("bnk,nk->bn", rel, ab) / np.einsum("nk,nk->n", ab, ab), 0.0), 1.0
-    )
+    t = np.minimum(np.maximum(_dot(xy, a, ab) / np.einsum("nk,nk->n", ab, ab), 0.0), 1.0)
     foot = a[None] + t[..., None] * ab[None]
     out: FloatArray = np.hypot(*(xy[:, None, :] - foot).transpose(2, 0, 1)).min(axis=1) - radius
     return out
