@@ -225,7 +225,7 @@ def _law(
     # disturbance: against a wall it is the reaction to the last torque, not to this one.
     # The observer above covered the whole `dt` since the last counts; this torque acts for
     # the coming period only, so a late reading (real time: dt of several periods) must not
-    # predict dt ahead: 32 ms of braking taken as coming turned a stop into a +12 m/s² kick.
+    # predict dt ahead: a long late brake taken as still to come turns a stop into a kick.
     step_dt = min(dt, p.period) if ok_dt else 0.0
     error = target - (speed + nominal_wheel_accel(p, ff) * step_dt)
 
