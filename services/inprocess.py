@@ -55,16 +55,11 @@ def run_inprocess(
     if not specs:
         return []
     course = specs[0].course
-    if any(s.course_text != specs[0].course_text for s in specs):
-        raise ValueError("run_inprocess: every trial of a batch must use the same course")
-    numbers = [operator_number(s.operator) for s in specs]
-    if any(n is None for n in numbers):
-        raise ValueError("run_inprocess drives synthetic operators only (not scripts or devices)")
+    numbers = _synthetic_operators(specs)
     b = len(specs)
     dt = cfg.timing.control_period
     truth_every = max(1, round(cfg.timing.truth_period / dt))
     stick_every = max(1, round(cfg.timing.stick_period / dt))
-    timeout = cfg.timing.stick_timeout
 
     sim = SimulatorBatch(cfg, course, [s.seed_for("ir") for s in specs])
     start = (course.start.x, course.start.y, course.start.phi)
@@ -73,25 +68,18 @@ def run_inprocess(
         cfg,
         course,
         [
-            (i, int(n or 0), s.seed_for("operator"))
+            (i, n, s.seed_for("operator"))
             for i, (s, n) in enumerate(zip(specs, numbers, strict=True))
         ],
     )
-    outcomes = [TrialOutcome(spec=s) for s in specs]
-    active = np.ones(b, dtype=np.bool_)
+    ending = _Ending([TrialOutcome(spec=s) for s in specs], course.time_limit, keep_truth)
+    latch = _StickLatch(b, cfg.timing.stick_timeout)
 
-    n_ir = 4 * cfg.reference.m
-    ranges = np.full((b, n_ir), np.nan)
+    ranges = np.full((b, 4 * cfg.reference.m), np.nan)
     torque = np.zeros((b, 2))
-    stick_now = np.zeros((b, 2))  # applied sticks
-    stick_t = -math.inf  # stamp of the applied sticks (the operators step together: one stamp)
-    released = np.zeros((b, 2))
-    pending: tuple[float, np.ndarray] | None = None  # sticks published at the last stick tick
     brake = np.zeros(b, dtype=np.bool_)
-    limit = course.time_limit
-    running = b  # robots whose trial goes on
     k = 0
-    while running:
+    while ending.running:
         t = k * dt
         if k > 0:
             sim.physics(torque, brake, dt)
@@ -103,35 +91,78 @@ def run_inprocess(
             rows = sim.truth()
             if on_truth is not None:
                 on_truth(k, t, rows)
-            xs, ys = rows.x.tolist(), rows.y.tolist()
-            for i in np.flatnonzero(active).tolist():
-                o = outcomes[i]
-                if keep_truth:
-                    o.truth.append({"t": t, "x": xs[i], "y": ys[i]})
-                crossed = sim.goal_time(i, t, xs[i], ys[i])
-                if crossed is not None:
-                    o.ended, o.end_t, o.goal_t = "goal", t, crossed
-                    active[i] = False
-                    running -= 1
-                elif t >= limit - 1e-9:
-                    o.ended, o.end_t = "timeout", t
-                    active[i] = False
-                    running -= 1
-        if not running:
+            ending.judge(sim, t, rows)
+        if not ending.running:
             break
-        # Controller: sticks stamped strictly before t apply, as in the lockstep node.
-        if pending is not None and pending[0] < t - 1e-9:
-            stick_now, stick_t = pending[1], pending[0]
-            pending = None
-        # Stale sticks (older than the stick timeout) are released, as in the node.
-        sticks = stick_now if (t - stick_t) <= timeout + 1e-9 else released
-        step = ctrl.step(sticks, ranges, counts, dt)
+        step = ctrl.step(latch.applied(t), ranges, counts, dt)
         torque = step.torque
         if on_tick is not None:
             on_tick(k, t, sim.state, sim.obj, step)
         if k % stick_every == 0 and rows is not None:
             obs = np.stack([rows.x, rows.y, rows.phi, rows.v, rows.omega], axis=1)
             left, right = ops.step_arrays(t, obs)
-            pending = (t, np.stack([left, right], axis=1))
+            latch.publish(t, np.stack([left, right], axis=1))
         k += 1
-    return outcomes
+    return ending.outcomes
+
+
+def _synthetic_operators(specs: Sequence[TrialSpec]) -> list[int]:
+    """The operators' numbers; ValueError unless the trials share a course and every operator
+    is a synthetic one."""
+    if any(s.course_text != specs[0].course_text for s in specs):
+        raise ValueError("run_inprocess: every trial of a batch must use the same course")
+    numbers = [operator_number(s.operator) for s in specs]
+    if any(n is None for n in numbers):
+        raise ValueError("run_inprocess drives synthetic operators only (not scripts or devices)")
+    return [int(n or 0) for n in numbers]
+
+
+class _Ending:
+    """Which trials go on: each ends at the truth that crosses the goal or reaches the limit."""
+
+    def __init__(self, outcomes: list[TrialOutcome], limit: float, keep_truth: bool) -> None:
+        self.outcomes = outcomes
+        self.limit = limit
+        self.keep_truth = keep_truth
+        self.active = np.ones(len(outcomes), dtype=np.bool_)
+        self.running = len(outcomes)  # robots whose trial goes on
+
+    def judge(self, sim: SimulatorBatch, t: float, rows: TruthRows) -> None:
+        """The goal / time-limit check of every active trial on the truth published at t."""
+        xs, ys = rows.x.tolist(), rows.y.tolist()
+        for i in np.flatnonzero(self.active).tolist():
+            o = self.outcomes[i]
+            if self.keep_truth:
+                o.truth.append({"t": t, "x": xs[i], "y": ys[i]})
+            crossed = sim.goal_time(i, t, xs[i], ys[i])
+            if crossed is not None:
+                o.ended, o.end_t, o.goal_t = "goal", t, crossed
+            elif t >= self.limit - 1e-9:
+                o.ended, o.end_t = "timeout", t
+            else:
+                continue
+            self.active[i] = False
+            self.running -= 1
+
+
+class _StickLatch:
+    """The controller's sticks: those published at a stick tick apply from the next tick
+    (stamped strictly before t, as in the lockstep node); stale ones (older than the stick
+    timeout) are released, as in the node. The operators step together: one stamp."""
+
+    def __init__(self, b: int, timeout: float) -> None:
+        self.timeout = timeout
+        self.now = np.zeros((b, 2))  # applied sticks
+        self.now_t = -math.inf  # their stamp
+        self.released = np.zeros((b, 2))
+        self.pending: tuple[float, np.ndarray] | None = None  # published at the last stick tick
+
+    def publish(self, t: float, sticks: np.ndarray) -> None:
+        self.pending = (t, sticks)
+
+    def applied(self, t: float) -> np.ndarray:
+        """The sticks the controller applies at t."""
+        if self.pending is not None and self.pending[0] < t - 1e-9:
+            self.now_t, self.now = self.pending
+            self.pending = None
+        return self.now if (t - self.now_t) <= self.timeout + 1e-9 else self.released

@@ -81,48 +81,92 @@ def replay(
     if rate < 0:
         raise LogError(str(path), f"rate must be >= 0, got {rate}")
     summary = ReplaySummary(path)
-    pubs: dict[str, Publisher] = {}
-    routes: dict[int, tuple[str, str] | None] = {}
-    first: int | None = None
-    last: int | None = None
     try:
         f = open(path, "rb")  # noqa: SIM115  (closed in finally)
     except OSError as exc:
         raise LogError(str(path), f"cannot open: {exc.strerror or exc}") from exc
     start = clock()
+    pacer = _Pacer(rate, start, clock, sleep)
+    sender = _Sender(bus, summary, topics, robot)
     try:
         reader = make_reader(f)
         for _schema, channel, msg in reader.iter_messages(log_time_order=True):
             if stop():
                 break
-            if channel.id not in routes:
-                routes[channel.id] = _target(channel.topic, topics, robot)
-            route = routes[channel.id]
+            route = sender.route(channel.id, channel.topic)
             if route is None:
                 summary.skipped += 1
                 continue
-            name, key = route
-            if first is None:
-                first = msg.log_time
-            last = msg.log_time
-            if rate > 0:
-                delay = start + (msg.log_time - first) / 1e9 / rate - clock()
-                if delay > 0:
-                    sleep(delay)
-            pub = pubs.get(key)
-            if pub is None:
-                pub = pubs[key] = bus.publisher(key)
-            pub.put(msg.data)
-            summary.sent[name] = summary.sent.get(name, 0) + 1
+            pacer.wait(msg.log_time)
+            sender.put(route, msg.data)
     except (McapError, ValueError, OSError, EOFError, struct.error) as exc:
         raise LogError(
             str(path), f"cannot read as a finished MCAP log ({exc}); try `mrc log recover`"
         ) from exc
     finally:
         f.close()
-        for p in pubs.values():
-            p.close()
+        sender.close()
     summary.wall_s = clock() - start
-    if first is not None and last is not None:
-        summary.log_span_s = (last - first) / 1e9
+    if pacer.first is not None and pacer.last is not None:
+        summary.log_span_s = (pacer.last - pacer.first) / 1e9
     return summary
+
+
+class _Pacer:
+    """Keeps the log-time spacing of the sent messages, divided by `rate` (0: no waiting)."""
+
+    def __init__(
+        self,
+        rate: float,
+        start: float,
+        clock: Callable[[], float],
+        sleep: Callable[[float], None],
+    ) -> None:
+        self.rate = rate
+        self.start = start
+        self.clock = clock
+        self.sleep = sleep
+        self.first: int | None = None  # log time (ns) of the first message sent
+        self.last: int | None = None
+
+    def wait(self, log_time: int) -> None:
+        """Until the moment the message logged at `log_time` is due."""
+        if self.first is None:
+            self.first = log_time
+        self.last = log_time
+        if self.rate > 0:
+            delay = self.start + (log_time - self.first) / 1e9 / self.rate - self.clock()
+            if delay > 0:
+                self.sleep(delay)
+
+
+class _Sender:
+    """Where each recorded channel goes (topic filter, robot renaming) and the publishers."""
+
+    def __init__(
+        self, bus: Bus, summary: ReplaySummary, topics: set[str] | None, robot: str | None
+    ) -> None:
+        self.bus = bus
+        self.summary = summary
+        self.topics = topics
+        self.robot = robot
+        self.pubs: dict[str, Publisher] = {}
+        self.routes: dict[int, tuple[str, str] | None] = {}
+
+    def route(self, channel_id: int, topic: str) -> tuple[str, str] | None:
+        """(topic name, key to publish on) for a channel, or None to skip its messages."""
+        if channel_id not in self.routes:
+            self.routes[channel_id] = _target(topic, self.topics, self.robot)
+        return self.routes[channel_id]
+
+    def put(self, route: tuple[str, str], data: bytes) -> None:
+        name, key = route
+        pub = self.pubs.get(key)
+        if pub is None:
+            pub = self.pubs[key] = self.bus.publisher(key)
+        pub.put(data)
+        self.summary.sent[name] = self.summary.sent.get(name, 0) + 1
+
+    def close(self) -> None:
+        for p in self.pubs.values():
+            p.close()

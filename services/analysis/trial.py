@@ -15,6 +15,7 @@ import numpy.typing as npt
 import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
+from mcap.summary import Summary
 
 from schemas import messages as m
 from schemas.codec import decode_as
@@ -118,19 +119,13 @@ def _check_magic(f: IO[bytes], where: str) -> None:
 
 def _read(path: Path, reader: SeekingReader) -> Trial:
     where = str(path)
-    meta: dict[str, dict[str, str]] = {}
-    for rec in reader.iter_metadata():
-        meta.setdefault(rec.name, dict(rec.metadata))
+    meta = _metadata(reader)
     if RUN_METADATA not in meta:
         raise LogError(where, f"no `{RUN_METADATA}` metadata: not a trial log")
     run = meta[RUN_METADATA]
     info = _run_info(run, where)
     config = _config(run["config"], where)
-    course_text = None
-    for att in reader.iter_attachments():
-        if att.name == COURSE_ATTACHMENT:
-            course_text = att.data.decode("utf-8", errors="replace")
-            break
+    course_text = _course_text(reader)
     if course_text is None:
         raise LogError(where, f"no `{COURSE_ATTACHMENT}` attachment")
     course = load_course_text(course_text, COURSE_ATTACHMENT, config.robot.body_radius)
@@ -138,26 +133,7 @@ def _read(path: Path, reader: SeekingReader) -> Trial:
     summary = reader.get_summary()
     if summary is None:
         raise LogError(where, "no summary section (try `mrc log recover`)")
-    channels: dict[int, tuple[str, type[m.Message]]] = {}
-    for ch in summary.channels.values():
-        if ch.topic.startswith("/") or ch.message_encoding != "json":
-            continue
-        try:
-            robot, top = parse_key(ch.topic)
-        except UnknownTopicError:
-            continue
-        if robot == info.robot and top.name in WANTED:
-            channels[ch.id] = (top.name, top.model)
-    got: dict[str, list[m.Message]] = {name: [] for name in WANTED}
-    bad: dict[str, int] = {}
-    topics = {summary.channels[cid].topic for cid in channels}
-    if topics:
-        for _, ch, msg in reader.iter_messages(topics=topics, log_time_order=False):
-            name, model = channels[ch.id]
-            try:
-                got[name].append(decode_as(model, msg.data, ch.topic))
-            except DecodeError:
-                bad[name] = bad.get(name, 0) + 1
+    got, bad = _decode_wanted(reader, summary, _wanted_channels(summary, info.robot))
     return Trial(
         path=path,
         info=info,
@@ -171,6 +147,57 @@ def _read(path: Path, reader: SeekingReader) -> Trial:
         undecodable=bad,
         recorder=meta.get(RECORDER_METADATA, {}),
     )
+
+
+def _metadata(reader: SeekingReader) -> dict[str, dict[str, str]]:
+    """The log's metadata records by name (the first of each name)."""
+    meta: dict[str, dict[str, str]] = {}
+    for rec in reader.iter_metadata():
+        meta.setdefault(rec.name, dict(rec.metadata))
+    return meta
+
+
+def _course_text(reader: SeekingReader) -> str | None:
+    """The text of the first course attachment, or None when the log has none."""
+    for att in reader.iter_attachments():
+        if att.name == COURSE_ATTACHMENT:
+            return att.data.decode("utf-8", errors="replace")
+    return None
+
+
+def _wanted_channels(summary: Summary, robot: str) -> dict[int, tuple[str, type[m.Message]]]:
+    """Channel id → (topic name, model) for the robot's JSON channels of the WANTED topics."""
+    channels: dict[int, tuple[str, type[m.Message]]] = {}
+    for ch in summary.channels.values():
+        if ch.topic.startswith("/") or ch.message_encoding != "json":
+            continue
+        try:
+            key_robot, top = parse_key(ch.topic)
+        except UnknownTopicError:
+            continue
+        if key_robot == robot and top.name in WANTED:
+            channels[ch.id] = (top.name, top.model)
+    return channels
+
+
+def _decode_wanted(
+    reader: SeekingReader,
+    summary: Summary,
+    channels: Mapping[int, tuple[str, type[m.Message]]],
+) -> tuple[dict[str, list[m.Message]], dict[str, int]]:
+    """The messages of `channels` by topic name, in file order, and how many did not decode."""
+    got: dict[str, list[m.Message]] = {name: [] for name in WANTED}
+    bad: dict[str, int] = {}
+    topics = {summary.channels[cid].topic for cid in channels}
+    if not topics:
+        return got, bad
+    for _, ch, msg in reader.iter_messages(topics=topics, log_time_order=False):
+        name, model = channels[ch.id]
+        try:
+            got[name].append(decode_as(model, msg.data, ch.topic))
+        except DecodeError:
+            bad[name] = bad.get(name, 0) + 1
+    return got, bad
 
 
 def _in_t_order(msgs: list[m.Message]) -> tuple[m.Message, ...]:

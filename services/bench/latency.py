@@ -28,7 +28,7 @@ from schemas.course import course_path
 from schemas.messages import EncoderReading, StickInput
 from schemas.topics import key
 from services.bench.peers import release, session
-from services.bench.procs import BenchError, procs, wait_for
+from services.bench.procs import BenchError, Proc, procs, wait_for
 from services.bench.stats import Spread, percentile, spread
 from services.trial import TrialSpec, software_version
 
@@ -88,6 +88,10 @@ class _Probe:
             self.armed = False
             self.motor_hit.clear()
 
+    def zeroed(self) -> bool:
+        """The controller answered its reset: three zero-torque commands since."""
+        return self.zeros >= 3
+
     def arm(self) -> None:
         with self._lock:
             self.armed = True
@@ -111,77 +115,98 @@ def run_latency(workdir: Path, samples: int = 300, repeats: int = 3) -> LatencyR
         echo.wait_text(lambda s: "ready" in s, 30.0, "echo ready")
         s = session(ep)
         probe = _Probe(s, ROBOT)
-        block = zenoh.CongestionControl.BLOCK
-        pubs = {
-            n: s.declare_publisher(k, congestion_control=block)
-            for n, k in (
-                ("run", key("run", ROBOT)),
-                ("encoders", key("encoders", ROBOT)),
-                ("stick", key("stick", ROBOT)),
-                ("ping", PING),
-            )
-        }
-
-        # A driver's readings at 1 kHz (the robot standing still): the controller steps on
-        # each new one, so a stick's effect shows in the motor command after the next.
-        feeding = threading.Event()
-
-        def feed() -> None:
-            n = 0
-            next_at = time.perf_counter()
-            while not feeding.is_set():
-                pubs["encoders"].put(
-                    encode(EncoderReading(seq=n, t=n * 0.001, count_l=0, count_r=0))
-                )
-                n += 1
-                next_at += 0.001
-                delay = next_at - time.perf_counter()
-                if delay > 0:
-                    time.sleep(delay)
-
-        feeder = threading.Thread(target=feed, name="bench-encoders", daemon=True)
-        feeder.start()
-
-        def zeroed() -> bool:
-            return probe.zeros >= 3
-
+        pubs = _publishers(s)
+        feeder = _EncoderFeed(pubs["encoders"])
         try:
-            wait_for(zeroed, 60.0, "motor commands from the controller", [ctl, echo])
+            wait_for(probe.zeroed, 60.0, "motor commands from the controller", [ctl, echo])
             for _ in range(repeats):
                 lat_r: list[float] = []
                 rtt_r: list[float] = []
                 for i in range(WARMUP + samples):
-                    probe.reset()
-                    pubs["run"].put(start)
-                    # Encoders until it answers: the controller's callbacks for different
-                    # keys may run out of order, and the reset clears its encoders.
-                    wait_for(zeroed, 5.0, "the controller's reset", [ctl], poll=0.001)
-                    probe.arm()
-                    t0 = time.perf_counter_ns()
-                    pubs["stick"].put(stick)
-                    if not probe.motor_hit.wait(2.0):
-                        raise BenchError("no motor command answered a stick message in 2 s")
-                    t1 = time.perf_counter_ns()
-                    probe.pong_hit.clear()
-                    pubs["ping"].put(stick)
-                    if not probe.pong_hit.wait(2.0):
-                        raise BenchError("no pong from the echo peer in 2 s")
+                    sample = _sample(probe, pubs, start, stick, ctl)
                     if i >= WARMUP:
-                        lat_r.append((probe.motor_at - t0) / 1e6)
-                        rtt_r.append((probe.pong_at - t1) / 1e6)
+                        lat_r.append(sample[0])
+                        rtt_r.append(sample[1])
                 lat.append(lat_r)
                 rtt.append(rtt_r)
         finally:
-            feeding.set()
-            feeder.join(5.0)
+            feeder.stop()
             probe.close()
             release(*pubs.values(), s)
+    return _result(lat, rtt, samples, repeats, len(stick))
+
+
+def _publishers(s: zenoh.Session) -> dict[str, zenoh.Publisher]:
+    """The bench's publishers: run, encoders and stick of the robot, and the ping."""
+    block = zenoh.CongestionControl.BLOCK
+    return {
+        n: s.declare_publisher(k, congestion_control=block)
+        for n, k in (
+            ("run", key("run", ROBOT)),
+            ("encoders", key("encoders", ROBOT)),
+            ("stick", key("stick", ROBOT)),
+            ("ping", PING),
+        )
+    }
+
+
+class _EncoderFeed:
+    """A driver's readings at 1 kHz (the robot standing still): the controller steps on
+    each new one, so a stick's effect shows in the motor command after the next."""
+
+    def __init__(self, pub: zenoh.Publisher) -> None:
+        self._pub = pub
+        self._stopping = threading.Event()
+        self._thread = threading.Thread(target=self._feed, name="bench-encoders", daemon=True)
+        self._thread.start()
+
+    def _feed(self) -> None:
+        n = 0
+        next_at = time.perf_counter()
+        while not self._stopping.is_set():
+            self._pub.put(encode(EncoderReading(seq=n, t=n * 0.001, count_l=0, count_r=0)))
+            n += 1
+            next_at += 0.001
+            delay = next_at - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+
+    def stop(self) -> None:
+        self._stopping.set()
+        self._thread.join(5.0)
+
+
+def _sample(
+    probe: _Probe, pubs: dict[str, zenoh.Publisher], start: bytes, stick: bytes, ctl: Proc
+) -> tuple[float, float]:
+    """One sample, in ms: (stick -> first non-zero motor command, bare ping -> pong)."""
+    probe.reset()
+    pubs["run"].put(start)
+    # Encoders until it answers: the controller's callbacks for different
+    # keys may run out of order, and the reset clears its encoders.
+    wait_for(probe.zeroed, 5.0, "the controller's reset", [ctl], poll=0.001)
+    probe.arm()
+    t0 = time.perf_counter_ns()
+    pubs["stick"].put(stick)
+    if not probe.motor_hit.wait(2.0):
+        raise BenchError("no motor command answered a stick message in 2 s")
+    t1 = time.perf_counter_ns()
+    probe.pong_hit.clear()
+    pubs["ping"].put(stick)
+    if not probe.pong_hit.wait(2.0):
+        raise BenchError("no pong from the echo peer in 2 s")
+    return (probe.motor_at - t0) / 1e6, (probe.pong_at - t1) / 1e6
+
+
+def _result(
+    lat: list[list[float]], rtt: list[list[float]], samples: int, repeats: int, payload: int
+) -> LatencyResult:
     p99 = [percentile(a, 99) for a in lat]
     b99 = [percentile(b, 99) for b in rtt]
     return LatencyResult(
         samples=samples,
         repeats=repeats,
-        payload_bytes=len(stick),
+        payload_bytes=payload,
         stick_motor_p50_ms=spread([percentile(a, 50) for a in lat]),
         stick_motor_p99_ms=spread(p99),
         zenoh_rtt_p50_ms=spread([percentile(b, 50) for b in rtt]),

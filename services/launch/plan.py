@@ -218,90 +218,14 @@ def plan_launch(
     rewritten to the endpoint and the host paths; `mrc` is how to run the `mrc` entry point;
     `ready_timeout` (s) replaces every readiness timeout of the file.
     """
-    router_cfg: Path | None = None
-    if secure:
-        if spec.secure_router_config is None:
-            raise ConfigError(
-                spec.source,
-                "x-mrc.secure.router_config",
-                "not set: --secure needs the file to name a secure router configuration",
-            )
-        if not spec.secure_router_config.is_file():
-            raise ConfigError(
-                spec.source,
-                "x-mrc.secure.router_config",
-                f"{spec.secure_router_config} does not exist",
-            )
-        router_cfg = spec.secure_router_config
-    names = [n for n in spec.services if n != spec.router]
-    if only is not None:
-        for n in only:
-            if n not in spec.services or n == spec.router:
-                raise ConfigError(
-                    spec.source, "services", f"--only: no service '{n}' (have: {', '.join(names)})"
-                )
-        names = [n for n in names if n in only]
+    router_cfg = _secure_router_config(spec) if secure else None
+    names = _chosen_services(spec, only)
     chosen = {spec.router, *names}
     credentials = _secure_credentials(spec, names) if secure else {}
-    endpoint_re = re.compile(rf"\b(tcp|udp|tls|quic|ws)/{re.escape(spec.router)}:\d+\b")
-
-    file_router = spec.services.get(spec.router)
-    router_argv = [*mrc, "router", "--listen", endpoint]
-    if file_router is not None and "--rt-priority" in file_router.command[:-1]:
-        # The one setting of the file's router that the embedded one keeps: its scheduling.
-        i = file_router.command.index("--rt-priority")
-        router_argv += list(file_router.command[i : i + 2])
-    if router_cfg is not None:
-        router_argv += ["--config", str(router_cfg)]
-    router_ready = file_router.readiness.timeout if file_router else DEFAULT_READY_TIMEOUT
-    processes = [
-        ProcessSpec(
-            name=spec.router,
-            argv=tuple(router_argv),
-            env=child_env(base=environ),
-            restart=file_router.restart if file_router else RestartPolicy("unless-stopped"),
-            readiness=Readiness(line=ROUTER_READY_LINE, timeout=router_ready),
-            robot=spec.robot,
-            stop_timeout=file_router.stop_timeout if file_router else DEFAULT_STOP_TIMEOUT,
-            # The config's relative paths (the password dictionary) are relative to its folder.
-            cwd=None if router_cfg is None else router_cfg.parent,
-        )
-    ]
+    processes = [_router_process(spec, endpoint, mrc, environ, router_cfg)]
+    local = _Localizer(spec.router, endpoint)
     for n in names:
-        s = spec.services[n]
-
-        def local(value: str, s: ServiceSpec = s) -> str:
-            return _host_path(endpoint_re.sub(endpoint, value), s.volumes)
-
-        head = [*mrc] if s.entrypoint in (None, ("mrc",)) else list(s.entrypoint or ())
-        argv = (*head, *(local(a) for a in s.command))
-        # The shell's MRC_* settings reach a service only where its `environment` says.
-        env = child_env(
-            {**{k: local(v) for k, v in s.environment.items()}, "MRC_CONNECT": endpoint},
-            base=environ,
-        )
-        if n in credentials:
-            env["MRC_USER"], env["MRC_PASSWORD"] = credentials[n]
-        processes.append(
-            ProcessSpec(
-                name=n,
-                argv=argv,
-                env=env,
-                # Every service needs the router, said or not.
-                depends_on=(
-                    spec.router,
-                    *(d for d in s.depends_on if d in chosen and d != spec.router),
-                ),
-                restart=s.restart,
-                readiness=s.readiness,
-                robot=s.robot,
-                stop_timeout=s.stop_timeout,
-                mkdirs=tuple(
-                    m.source for m in s.volumes if not m.read_only and not m.source.exists()
-                ),
-                stdin_open=s.stdin_open,
-            )
-        )
+        processes.append(_service_process(spec, n, chosen, local, mrc, environ, credentials.get(n)))
     for n in names:
         for m in spec.services[n].volumes:
             if m.read_only and not m.source.exists():
@@ -323,6 +247,119 @@ def plan_launch(
         backoff=spec.backoff,
         watch_user=None if watch is None else watch[0],
         watch_password=None if watch is None else watch[1],
+    )
+
+
+def _secure_router_config(spec: ComposeSpec) -> Path:
+    """The file's secure router configuration (x-mrc.secure.router_config), which must exist."""
+    if spec.secure_router_config is None:
+        raise ConfigError(
+            spec.source,
+            "x-mrc.secure.router_config",
+            "not set: --secure needs the file to name a secure router configuration",
+        )
+    if not spec.secure_router_config.is_file():
+        raise ConfigError(
+            spec.source,
+            "x-mrc.secure.router_config",
+            f"{spec.secure_router_config} does not exist",
+        )
+    return spec.secure_router_config
+
+
+def _chosen_services(spec: ComposeSpec, only: Sequence[str] | None) -> list[str]:
+    """The services to run besides the router, in the file's order: all, or those of --only."""
+    names = [n for n in spec.services if n != spec.router]
+    if only is None:
+        return names
+    for n in only:
+        if n not in spec.services or n == spec.router:
+            raise ConfigError(
+                spec.source, "services", f"--only: no service '{n}' (have: {', '.join(names)})"
+            )
+    return [n for n in names if n in only]
+
+
+def _router_process(
+    spec: ComposeSpec,
+    endpoint: str,
+    mrc: Sequence[str],
+    environ: Mapping[str, str],
+    router_cfg: Path | None,
+) -> ProcessSpec:
+    """The embedded router listening on `endpoint`, in place of the file's router service."""
+    file_router = spec.services.get(spec.router)
+    router_argv = [*mrc, "router", "--listen", endpoint]
+    if file_router is not None and "--rt-priority" in file_router.command[:-1]:
+        # The one setting of the file's router that the embedded one keeps: its scheduling.
+        i = file_router.command.index("--rt-priority")
+        router_argv += list(file_router.command[i : i + 2])
+    if router_cfg is not None:
+        router_argv += ["--config", str(router_cfg)]
+    router_ready = file_router.readiness.timeout if file_router else DEFAULT_READY_TIMEOUT
+    return ProcessSpec(
+        name=spec.router,
+        argv=tuple(router_argv),
+        env=child_env(base=environ),
+        restart=file_router.restart if file_router else RestartPolicy("unless-stopped"),
+        readiness=Readiness(line=ROUTER_READY_LINE, timeout=router_ready),
+        robot=spec.robot,
+        stop_timeout=file_router.stop_timeout if file_router else DEFAULT_STOP_TIMEOUT,
+        # The config's relative paths (the password dictionary) are relative to its folder.
+        cwd=None if router_cfg is None else router_cfg.parent,
+    )
+
+
+class _Localizer:
+    """A service's value as run here: `tcp/router:PORT` (any of the file's router's endpoints)
+    becomes the endpoint, a bind mount's container path its host path."""
+
+    def __init__(self, router: str, endpoint: str) -> None:
+        self.endpoint = endpoint
+        self._router_re = re.compile(rf"\b(tcp|udp|tls|quic|ws)/{re.escape(router)}:\d+\b")
+
+    def __call__(self, value: str, volumes: Sequence[Mount]) -> str:
+        return _host_path(self._router_re.sub(self.endpoint, value), volumes)
+
+
+def _service_process(
+    spec: ComposeSpec,
+    n: str,
+    chosen: set[str],
+    local: _Localizer,
+    mrc: Sequence[str],
+    environ: Mapping[str, str],
+    credentials: tuple[str, str] | None,
+) -> ProcessSpec:
+    """The process of service `n`, connected to the embedded router."""
+    s = spec.services[n]
+    head = [*mrc] if s.entrypoint in (None, ("mrc",)) else list(s.entrypoint or ())
+    argv = (*head, *(local(a, s.volumes) for a in s.command))
+    # The shell's MRC_* settings reach a service only where its `environment` says.
+    env = child_env(
+        {
+            **{k: local(v, s.volumes) for k, v in s.environment.items()},
+            "MRC_CONNECT": local.endpoint,
+        },
+        base=environ,
+    )
+    if credentials is not None:
+        env["MRC_USER"], env["MRC_PASSWORD"] = credentials
+    return ProcessSpec(
+        name=n,
+        argv=argv,
+        env=env,
+        # Every service needs the router, said or not.
+        depends_on=(
+            spec.router,
+            *(d for d in s.depends_on if d in chosen and d != spec.router),
+        ),
+        restart=s.restart,
+        readiness=s.readiness,
+        robot=s.robot,
+        stop_timeout=s.stop_timeout,
+        mkdirs=tuple(m.source for m in s.volumes if not m.read_only and not m.source.exists()),
+        stdin_open=s.stdin_open,
     )
 
 

@@ -215,7 +215,8 @@ class OperatorBatch:
             self.hard_u[b] = rng.random(EVENT_DRAWS)
             self.over_u[b] = rng.random(EVENT_DRAWS)
 
-    def step(
+    # PLR0915: one straight-line vectorized tick, stage after stage; left for its owner to split.
+    def step(  # noqa: PLR0915
         self,
         t: float,
         x: FloatArray,

@@ -11,7 +11,7 @@ from typing import Any
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 
 from services.recorder.gaps import SeqTracker
-from services.recorder.recover import RECOVER_METADATA, Scan, scan
+from services.recorder.recover import RECOVER_METADATA, Record, Scan, scan
 from services.recorder.writer import RECORDER_METADATA, RUN_METADATA
 
 
@@ -78,72 +78,91 @@ def log_info(path: Path) -> LogInfo:
     Raises LogError naming the file when it is not a readable MCAP file.
     """
     st = Scan(path)
-    header: Header | None = None
-    schemas: dict[int, str] = {}
-    channels: dict[int, ChannelInfo] = {}
-    metadata: dict[str, dict[str, str]] = {}
-    names: list[str] = []
-    attachments: list[tuple[str, str, int]] = []
-    seqs = SeqTracker()
+    got = _Records()
     for rec in scan(path, st):
-        if isinstance(rec, Message):
-            c = channels.get(rec.channel_id)
-            if c is None:
-                continue
-            c.count += 1
-            t = rec.log_time
-            if c.first_ns is None or t < c.first_ns:
-                c.first_ns = t
-            if c.last_ns is None or t > c.last_ns:
-                c.last_ns = t
-            if not c.topic.startswith("/"):
-                seqs.observe(c.topic, rec.sequence)
-        elif isinstance(rec, Channel):
-            channels[rec.id] = ChannelInfo(rec.topic, schemas.get(rec.schema_id, ""))
-        elif isinstance(rec, Schema):
-            schemas[rec.id] = rec.name
-        elif isinstance(rec, Metadata):
-            metadata[rec.name] = dict(rec.metadata)
-            names.append(rec.name)
-        elif isinstance(rec, Attachment):
-            attachments.append((rec.name, rec.media_type, len(rec.data)))
-        elif isinstance(rec, Header):
-            header = rec
-    recorder = metadata.get(RECORDER_METADATA)
-    if recorder is not None and "gaps" in recorder:
-        gaps = {k: int(v) for k, v in json.loads(recorder["gaps"]).items()}
-        source = "recorder"
-    else:
-        gaps = {k: v for k, v in seqs.gaps.items() if v}
-        source = "sequence"
-    recovered = metadata.get(RECOVER_METADATA)
-    if st.clean and recorder is not None and recorder.get("closed") == "clean":
-        end = "clean"
-    elif st.clean and recovered is not None:
-        end = (
-            f"recovered by `mrc log recover` from {recovered.get('source', '?')} "
-            f"({recovered.get('stopped', '')})"
-        )
-    elif st.clean:
-        end = "complete MCAP file, but no mrc.recorder record (not closed by the recorder)"
-    else:
-        end = f"not finished: {st.stopped}"
+        got.add(rec)
+    header = got.header
+    recorder = got.metadata.get(RECORDER_METADATA)
+    gaps, source = _gaps(recorder, got.seqs)
     return LogInfo(
         path=path,
         size=st.size,
         profile=header.profile if header else "",
         library=header.library if header else "",
         clean=st.clean and recorder is not None,
-        end=end,
+        end=_ending(st, recorder, got.metadata.get(RECOVER_METADATA)),
         lost_bytes=st.lost_bytes,
-        channels=sorted(channels.values(), key=lambda c: c.topic),
-        run=metadata.get(RUN_METADATA),
+        channels=sorted(got.channels.values(), key=lambda c: c.topic),
+        run=got.metadata.get(RUN_METADATA),
         recorder=recorder,
         gaps=gaps,
         gaps_source=source,
-        attachments=attachments,
-        metadata=names,
+        attachments=got.attachments,
+        metadata=got.names,
     )
+
+
+class _Records:
+    """What the records of a log add up to, as they are read front to back."""
+
+    def __init__(self) -> None:
+        self.header: Header | None = None
+        self.schemas: dict[int, str] = {}
+        self.channels: dict[int, ChannelInfo] = {}
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.names: list[str] = []
+        self.attachments: list[tuple[str, str, int]] = []
+        self.seqs = SeqTracker()
+
+    def add(self, rec: Record) -> None:
+        if isinstance(rec, Message):
+            self._message(rec)
+        elif isinstance(rec, Channel):
+            self.channels[rec.id] = ChannelInfo(rec.topic, self.schemas.get(rec.schema_id, ""))
+        elif isinstance(rec, Schema):
+            self.schemas[rec.id] = rec.name
+        elif isinstance(rec, Metadata):
+            self.metadata[rec.name] = dict(rec.metadata)
+            self.names.append(rec.name)
+        elif isinstance(rec, Attachment):
+            self.attachments.append((rec.name, rec.media_type, len(rec.data)))
+        elif isinstance(rec, Header):
+            self.header = rec
+
+    def _message(self, rec: Message) -> None:
+        c = self.channels.get(rec.channel_id)
+        if c is None:
+            return
+        c.count += 1
+        t = rec.log_time
+        if c.first_ns is None or t < c.first_ns:
+            c.first_ns = t
+        if c.last_ns is None or t > c.last_ns:
+            c.last_ns = t
+        if not c.topic.startswith("/"):
+            self.seqs.observe(c.topic, rec.sequence)
+
+
+def _gaps(recorder: dict[str, str] | None, seqs: SeqTracker) -> tuple[dict[str, int], str]:
+    """Missing messages per topic and where the figure comes from: the recorder's own record,
+    else the sequence numbers seen in the file."""
+    if recorder is not None and "gaps" in recorder:
+        return {k: int(v) for k, v in json.loads(recorder["gaps"]).items()}, "recorder"
+    return {k: v for k, v in seqs.gaps.items() if v}, "sequence"
+
+
+def _ending(st: Scan, recorder: dict[str, str] | None, recovered: dict[str, str] | None) -> str:
+    """How the file ends, in words."""
+    if st.clean and recorder is not None and recorder.get("closed") == "clean":
+        return "clean"
+    if st.clean and recovered is not None:
+        return (
+            f"recovered by `mrc log recover` from {recovered.get('source', '?')} "
+            f"({recovered.get('stopped', '')})"
+        )
+    if st.clean:
+        return "complete MCAP file, but no mrc.recorder record (not closed by the recorder)"
+    return f"not finished: {st.stopped}"
 
 
 def _ns(t: int | None) -> str:

@@ -77,48 +77,70 @@ def scan(path: Path, scan_state: Scan | None = None) -> Iterator[Record]:
         if st.size == 0:
             raise LogError(str(path), "empty file, not an MCAP log")
         reader = StreamReader(f, emit_chunks=True, validate_crcs=False)
-        records = reader.records
-        first = True
-        while True:
-            try:
-                rec: McapRecord = next(records)
-            except StopIteration:
-                break
-            except _TRUNCATED as exc:
-                if first:
-                    raise LogError(str(path), f"not an MCAP file: {exc}") from None
-                st.stopped = _why(exc, f.tell(), st)
-                break
-            if first and not isinstance(rec, Header):
-                raise LogError(str(path), "not an MCAP file: no header record")
-            first = False
-            if st.data_end:
-                if isinstance(rec, Footer):
-                    st.clean = True
-                continue  # the summary section repeats what the data section held
-            if isinstance(rec, Chunk):
-                try:
-                    inner = breakup_chunk(rec, validate_crc=True)
-                except _TRUNCATED as exc:
-                    st.stopped = f"chunk {st.chunks + 1} is damaged: {exc}"
-                    break
-                st.chunks += 1
-                st.good_bytes = f.tell()
-                for r in inner:
-                    _count(st, r)
-                    yield r  # type: ignore[misc]
-                continue
-            st.good_bytes = f.tell()
-            if isinstance(rec, DataEnd):
-                st.data_end = True
-                continue
-            if isinstance(rec, Header | Schema | Channel | Message | Metadata | Attachment):
-                _count(st, rec)
-                yield rec
+        yield from _data_records(reader.records, f, st, path)
         if not st.clean and not st.stopped:
             st.stopped = "no summary or footer: the writer did not finish the file"
     finally:
         f.close()
+
+
+def _data_records(
+    records: Iterator[McapRecord], f: IO[bytes], st: Scan, path: Path
+) -> Iterator[Record]:
+    """The data section's records of the stream `records` (read from `f`), chunks opened;
+    the summary section only checked for the footer."""
+    first = True
+    while (rec := _next_record(records, f, st, path, first)) is not None:
+        if first and not isinstance(rec, Header):
+            raise LogError(str(path), "not an MCAP file: no header record")
+        first = False
+        if st.data_end:
+            if isinstance(rec, Footer):
+                st.clean = True
+            continue  # the summary section repeats what the data section held
+        if isinstance(rec, Chunk):
+            inner = _open_chunk(rec, f, st)
+            if inner is None:
+                break
+            for r in inner:
+                _count(st, r)
+                yield r  # type: ignore[misc]
+            continue
+        st.good_bytes = f.tell()
+        if isinstance(rec, DataEnd):
+            st.data_end = True
+            continue
+        if isinstance(rec, Header | Schema | Channel | Message | Metadata | Attachment):
+            _count(st, rec)
+            yield rec
+
+
+def _next_record(
+    records: Iterator[McapRecord], f: IO[bytes], st: Scan, path: Path, first: bool
+) -> McapRecord | None:
+    """The next record; None at the end, or at an incomplete or damaged one (`st.stopped`
+    says why). LogError when not even the first record reads: not an MCAP file."""
+    try:
+        return next(records)
+    except StopIteration:
+        return None
+    except _TRUNCATED as exc:
+        if first:
+            raise LogError(str(path), f"not an MCAP file: {exc}") from None
+        st.stopped = _why(exc, f.tell(), st)
+        return None
+
+
+def _open_chunk(rec: Chunk, f: IO[bytes], st: Scan) -> list[McapRecord] | None:
+    """The records of a chunk (CRC checked), counted in `st`; None if it is damaged."""
+    try:
+        inner = breakup_chunk(rec, validate_crc=True)
+    except _TRUNCATED as exc:
+        st.stopped = f"chunk {st.chunks + 1} is damaged: {exc}"
+        return None
+    st.chunks += 1
+    st.good_bytes = f.tell()
+    return inner
 
 
 def _count(st: Scan, rec: McapRecord) -> None:

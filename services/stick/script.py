@@ -137,36 +137,42 @@ def _parse_json(text: str, src: str) -> tuple[list[Row], Interpolation]:
     mode: Interpolation = DEFAULT_MODE
     prefix = ""
     if isinstance(data, dict):
-        unknown = set(data) - {"interpolate", "points"}
-        if unknown:
-            raise ScriptError(src, "", sorted(unknown)[0], "unknown key (use interpolate, points)")
-        if "interpolate" in data:
-            value = data["interpolate"]
-            mode = _mode(value if isinstance(value, str) else repr(value), src, "")
-        data = data.get("points")
+        mode, data = _json_object(data, src)
         prefix = "points"
     if not isinstance(data, list):
         raise ScriptError(src, "", prefix or "<root>", "expected a list of points")
-    rows: list[Row] = []
-    for i, item in enumerate(data):
-        label = f"{prefix}[{i}]"
-        if isinstance(item, list):
-            if len(item) not in (3, 4):
-                raise ScriptError(
-                    src, label, "<row>", f"expected [t, left, right(, deadman)], got {len(item)}"
-                )
-            rows.append((label, dict(zip(FIELDS, item, strict=False))))
-        elif isinstance(item, dict):
-            unknown = set(item) - set(FIELDS)
-            if unknown:
-                raise ScriptError(src, label, sorted(unknown)[0], "unknown field")
-            for f in FIELDS[:3]:
-                if f not in item:
-                    raise ScriptError(src, label, f, "missing")
-            rows.append((label, dict(item)))
-        else:
-            raise ScriptError(src, label, "<row>", "expected a list or an object")
-    return rows, mode
+    return [_json_row(item, f"{prefix}[{i}]", src) for i, item in enumerate(data)], mode
+
+
+def _json_object(data: dict[str, Any], src: str) -> tuple[Interpolation, Any]:
+    """The interpolation and the points (unchecked) of `{"interpolate": .., "points": ..}`."""
+    unknown = set(data) - {"interpolate", "points"}
+    if unknown:
+        raise ScriptError(src, "", sorted(unknown)[0], "unknown key (use interpolate, points)")
+    mode: Interpolation = DEFAULT_MODE
+    if "interpolate" in data:
+        value = data["interpolate"]
+        mode = _mode(value if isinstance(value, str) else repr(value), src, "")
+    return mode, data.get("points")
+
+
+def _json_row(item: Any, label: str, src: str) -> Row:
+    """One point: a list `[t, left, right(, deadman)]` or an object with those fields."""
+    if isinstance(item, list):
+        if len(item) not in (3, 4):
+            raise ScriptError(
+                src, label, "<row>", f"expected [t, left, right(, deadman)], got {len(item)}"
+            )
+        return label, dict(zip(FIELDS, item, strict=False))
+    if isinstance(item, dict):
+        unknown = set(item) - set(FIELDS)
+        if unknown:
+            raise ScriptError(src, label, sorted(unknown)[0], "unknown field")
+        for f in FIELDS[:3]:
+            if f not in item:
+                raise ScriptError(src, label, f, "missing")
+        return label, dict(item)
+    raise ScriptError(src, label, "<row>", "expected a list or an object")
 
 
 def _mode(value: str, src: str, row: str) -> Interpolation:
