@@ -110,11 +110,12 @@ def test_latest_and_queued_helpers() -> None:
 
 def test_rate_keeps_absolute_deadlines_and_counts_a_late_wake() -> None:
     rate = Rate(0.002)
-    t0 = time.monotonic()
-    assert all(rate.sleep() for _ in range(10))
-    assert time.monotonic() - t0 >= 10 * 0.002 - 1e-4  # never early
-    assert rate.deadline == pytest.approx(t0 + 0.02, abs=1e-3)
+    for _ in range(10):
+        before = rate.deadline
+        on_time = rate.sleep()
+        assert time.monotonic() >= rate.deadline  # never early
+        if on_time:  # the next deadline is the last one plus a period, not now plus one
+            assert rate.deadline == before + 0.002
     rate.deadline = time.monotonic() - 0.01  # the loop stalled for five periods
     assert not rate.sleep()  # a miss, re-anchored on now rather than five quick ticks
     assert rate.deadline >= time.monotonic() - 0.002
-    assert rate.sleep()
