@@ -22,7 +22,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 
 from schemas.config import Config
 from schemas.course import load_course_text
-from schemas.messages import MotorCommand
+from schemas.messages import EncoderReading, MotorCommand
 from services.controller.core import ControllerBatch
 from services.ports import free_port
 from services.simulator.core import SimulatorBatch
@@ -117,6 +117,30 @@ def test_fresh_controller_takes_over_a_moving_robot_without_a_jolt(cfg: Config) 
     assert not bool(sim.truth().toppled[0])
 
 
+def watchdog_ticks(cfg: Config, col: Collector) -> tuple[float, float, float, float]:
+    """Stamps (s, the simulator's clock) of four of its ticks after the killed controller's
+    last command: the one before that command reached it, the one it arrived by, the last
+    one before the driver's watchdog braked, and the one it braked at.
+
+    An encoder reading carries the torque applied over its tick: the last command's torques
+    from the tick it arrived by, the brake's from the tick the watchdog fired."""
+    snap = col.snapshot()
+    motor = [r.msg for r in snap if isinstance(r.msg, MotorCommand)]
+    readings = [r.msg for r in snap if isinstance(r.msg, EncoderReading)]
+    last = motor[-1]  # the killed controller's; it answers the reading stamped `last.t`
+    lim = cfg.plant.motor_torque_limit
+    want = (min(max(last.torque_l, -lim), lim), min(max(last.torque_r, -lim), lim))
+    after = [m for m in readings if m.t >= last.t]
+    got = next((i for i, m in enumerate(after) if i > 0 and (m.torque_l, m.torque_r) == want), 0)
+    assert got, f"the simulator never applied the last command {last}"
+    brake = -cfg.plant.brake_torque
+    fired = next(
+        (i for i, m in enumerate(after) if i > got and m.torque_l == m.torque_r == brake), 0
+    )
+    assert fired, f"no watchdog brake in the readings after {after[got]}"
+    return after[got - 1].t, after[got].t, after[fired - 1].t, after[fired].t
+
+
 @pytest.mark.slow
 def test_controller_killed_then_restarted_brakes_at_once_and_resumes_smoothly(
     cfg: Config, endpoint: str, tmp_path: Path
@@ -149,8 +173,14 @@ def test_controller_killed_then_restarted_brakes_at_once_and_resumes_smoothly(
         onset = moving_part[start]
         onset_s = onset.t - kill_t
         full = moving_part[start:]
-        # Watchdog 50 ms + one 5 ms truth period, well inside 0.1 s.
-        assert onset_s <= 0.1, f"braking began {onset_s * 1000:.0f} ms after the kill"
+        # The driver's watchdog, on the simulator's own ticks (however far apart a loaded
+        # machine puts them): it brakes at the first tick more than `watchdog` after the last
+        # command arrived, not before.
+        before, arrived, unbraked, braked = watchdog_ticks(cfg, col)
+        skew = 0.001  # s: a tick's stamp is read after its physics step
+        assert braked - before > cfg.plant.watchdog - skew, (before, braked)
+        assert unbraked - arrived <= cfg.plant.watchdog + skew, (arrived, unbraked)
+        waited = braked - arrived
         assert onset.v > 0.2, "the robot had slowed down before the watchdog braked"
         assert len(full) * cfg.timing.truth_period > 0.8 * onset.v / decel
 
@@ -169,7 +199,8 @@ def test_controller_killed_then_restarted_brakes_at_once_and_resumes_smoothly(
         resumed = [m for m in tr.since(first_at) if m.t <= tr.sim_time(first_at) + 0.3]
         peak = max(abs(m.accel) for m in resumed)
         print(
-            f"\nbrake onset {onset_s * 1000:.1f} ms after SIGKILL; braking at "
+            f"\nbrake onset {onset_s * 1000:.1f} ms after SIGKILL, the watchdog's brake "
+            f"{waited * 1000:.1f} ms after the last command reached the simulator; braking at "
             f"{-np.mean([m.accel for m in full]):.2f} m/s² (closed form {decel:.2f}); "
             f"restart to first motor {first_at - restarted_at:.2f} s; peak |a| in the 0.3 s "
             f"after restart {peak:.2f} m/s² (g cot δ {cfg.object.tip_accel:.2f}); "
@@ -229,8 +260,13 @@ def test_router_killed_and_restarted_every_service_reconnects_and_gaps_are_count
             wait_until(lambda: moving(procs, col, 0.3), 30.0, "the robot moving", 0.02)
             router.kill()
             down_at = time.monotonic()
-            wait_until(lambda: time.monotonic() > down_at + 0.5, 2.0, "half a second")
-            check_alive(procs)  # nobody exits while the router is gone
+            # Half a second without a router (the outage itself, not a wait for something to
+            # happen): nobody exits meanwhile.
+            wait_until(
+                lambda: check_alive(procs) and time.monotonic() > down_at + 0.5,
+                2.0,
+                "half a second of outage",
+            )
             router = router_on(port)
             up_at = time.monotonic()
 
@@ -367,17 +403,25 @@ def test_stalled_stick_reader_releases_the_sticks_and_the_robot_comes_to_rest(
                 tr = Truths.of(col).since(stopped_at)
                 return bool(tr) and abs(tr[-1].v) < 0.005
 
-            wait_until(at_rest, deadline + 5.0, "the robot at rest")
+            # A loaded machine runs the simulator slower than the wall clock: its deadline is
+            # in simulated time, so the wait for it is longer.
+            wait_until(at_rest, 3 * deadline + 5.0, "the robot at rest")
             tr = Truths.of(col)
-            rest_t = next(m.t for m in tr.since(stopped_at) if abs(m.v) < 0.005)
-            took = rest_t - tr.sim_time(stopped_at)
+            after = tr.since(stopped_at)
+            rest = next(m for m in after if abs(m.v) < 0.005)
+            took = rest.t - tr.sim_time(stopped_at)
+            simulated = (rest.seq - after[0].seq) * cfg.timing.truth_period
             print(
                 f"\nstick stalled at {v0.v:.2f} m/s: at rest {took:.2f} s later "
-                f"(timeout {cfg.timing.stick_timeout} s + decay {decay:.2f} s)"
+                f"({simulated:.2f} s simulated; timeout {cfg.timing.stick_timeout} s + decay "
+                f"{decay:.2f} s)"
             )
-            # Held for the timeout, then let go: the reference's own decay, not a jolt.
-            assert cfg.timing.stick_timeout + 0.8 * decay <= took <= deadline
-            assert not any(m.toppled for m in tr.since(stopped_at))
+            # Held for the timeout, then let go: the reference's own decay, not a jolt. The
+            # timeout runs on the wall clock (load makes it only longer), the decay in
+            # simulated time (truth every 5 ticks of 1 ms, however late the ticks come).
+            assert cfg.timing.stick_timeout + 0.8 * decay <= took
+            assert simulated <= deadline
+            assert not any(m.toppled for m in after)
         finally:
             stick.signal(signal.SIGCONT)
         # Resumed, it reconnects by itself and drives again.

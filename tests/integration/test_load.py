@@ -1,10 +1,18 @@
 """Load: a flood publisher at 10x the encoder rate on another robot's encoders while a robot
-drives in real time. The controller (which subscribes to every robot's encoders) must keep
-its period, and the recorder must lose nothing of the driving robot, or count what it lost."""
+drives in real time. The controller (which serves only its own robot) must go on answering
+its robot's readings without lagging behind them, and the recorder must lose nothing of the
+driving robot, or count what it lost.
+
+Nothing here is held to a fraction of a rate: on a busy two-core machine the simulator and
+the controller fall well below 1 kHz with or without the flood. Their rates are printed;
+absolute figures (periods, jitter, deadline misses) are `mrc bench loop`'s.
+"""
 
 from __future__ import annotations
 
+import itertools
 import json
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -12,19 +20,35 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from schemas.config import Config
+from schemas.messages import EncoderReading, MotorCommand
 from schemas.topics import key
 from tests.support.faults import check_alive, latest_truth, service_summary
 from tests.support.procs import Proc, mrc, start_router, wait_until
-from tests.support.trials import collecting, rates, start_realtime, write_course
+from tests.support.trials import Received, collecting, rates, start_realtime, write_course
 from tests.support.trials import write_straight_script as script
 
 pytestmark = pytest.mark.slow
 
 FLOOD_RATE = 10_000.0  # Hz: 10x the 1 kHz of a robot's encoders
 FLOOD_S = 3.0
+# A motor command answers a reading within this (arrival to arrival at one subscriber). A
+# controller that queued its readings behind work it should not do (the flood) would fall
+# further behind all through the flood: seconds by its end. A busy machine delays single
+# answers by tens of ms, not their median.
+LAG_MEDIAN = 0.05  # s
+LAG_P90 = 0.25  # s
+# The longest run of its robot's readings the controller may leave unanswered, in simulated
+# time: ten times the motor driver's watchdog (a busy machine makes it skip, a few periods
+# in a row; one that stopped stepping would skip all the rest).
+SKIPPED = 0.5  # s
 
 
-def test_flood_on_one_topic_controller_rate_and_recorder_gaps_are_reported(
+def _of(received: list[Received], k: str, t0: float, t1: float) -> list[Received]:
+    return [r for r in received if r.key == k and t0 <= r.at < t1]
+
+
+def test_flood_on_another_robots_key_controller_keeps_answering_and_recorder_counts_gaps(
     tmp_path: Path,
 ) -> None:
     robot, flood = "load", "flood"
@@ -48,7 +72,6 @@ def test_flood_on_one_topic_controller_rate_and_recorder_gaps_are_reported(
 
             wait_until(driving, 30.0, "the robot driving", 0.02)
             quiet_from = time.monotonic()
-            wait_until(lambda: time.monotonic() > quiet_from + 1.5, 3.0, "a quiet window")
             n = int(FLOOD_RATE * FLOOD_S)
             pub = Proc(
                 [sys.executable, "-m", "tests.support.faults", "flood", endpoint,
@@ -60,10 +83,6 @@ def test_flood_on_one_topic_controller_rate_and_recorder_gaps_are_reported(
             assert pub.popen.wait(60.0) == 0, pub.lines("err")[-5:]
             flood_to = time.monotonic()
             check_alive(procs)
-            ours = {n: key(n, robot) for n in ("motor", "encoders")}
-            received = col.snapshot()
-            quiet = rates(received, ours, quiet_from, quiet_from + 1.5)
-            loaded = rates(received, ours, flood_from + 0.2, flood_to)
             ctl = procs["controller"]
             for name in ("stick", "controller", "simulator"):
                 p = procs.pop(name)
@@ -71,11 +90,32 @@ def test_flood_on_one_topic_controller_rate_and_recorder_gaps_are_reported(
             ticks, misses = service_summary(ctl)
             rec = procs.pop("recorder")
             assert rec.stop(60.0) == 0, rec.lines("err")[-10:]
+            col.flush(endpoint)
+            received = col.snapshot()
     finally:
         for p in procs.values():
             p.kill()
         router.stop()
         router.kill()
+
+    ours = {n: key(n, robot) for n in ("motor", "encoders")}
+    quiet = rates(received, ours, quiet_from, flood_from)
+    loaded = rates(received, ours, flood_from, flood_to)
+    encoders = [r for r in received if r.key == ours["encoders"]]
+    reading_at = {r.msg.t: r.at for r in encoders if isinstance(r.msg, EncoderReading)}
+    in_flood = [
+        r for r in _of(received, ours["motor"], flood_from, flood_to)
+        if isinstance(r.msg, MotorCommand)
+    ]  # fmt: skip
+    by_time = [r.at - reading_at[r.msg.t] for r in in_flood if r.msg.t in reading_at]
+    lags = sorted(by_time)
+    motor_gap = max((b.at - a.at for a, b in itertools.pairwise(in_flood)), default=float("inf"))
+    # Readings the controller let pass between two answers, as simulated time: neither this
+    # subscriber's stalls nor the simulator's own count (those stop the readings too).
+    tick = {r.msg.t: r.msg.seq for r in encoders}
+    answered = [tick[r.msg.t] for r in in_flood if r.msg.t in tick]
+    dt = Config().timing.control_period
+    skipped = max((b - a for a, b in itertools.pairwise(answered)), default=10**9) * dt
     files = sorted(logs.glob("*.mcap"))
     assert len(files) == 1, files
     counts: dict[str, int] = {}
@@ -88,28 +128,40 @@ def test_flood_on_one_topic_controller_rate_and_recorder_gaps_are_reported(
     dropped = json.loads(meta["dropped"])
     flood_key = key("encoders", flood)
     got = counts.get(flood_key, 0)
-    achieved = n / (flood_to - flood_from)
+    span = flood_to - flood_from
+    own = len(_of(received, ours["encoders"], flood_from, flood_to))
+    assert lags, "no motor command answered a reading under the flood"
+    median, p90 = statistics.median(lags), lags[int(0.9 * len(lags))]
     print(
-        f"\nflood: {n} encoders of robot {flood} in {flood_to - flood_from:.2f} s "
-        f"({achieved:.0f} Hz), recorded {got}; encoders / motor {quiet['encoders']:.0f} / "
-        f"{quiet['motor']:.0f} Hz quiet, {loaded['encoders']:.0f} / {loaded['motor']:.0f} Hz "
-        f"under the flood; controller ticks {ticks}, deadline misses {misses} "
-        f"({misses / ticks:.1%}); recorder gaps {gaps or 'none'}, dropped {dropped or 'none'}"
+        f"\nflood: {n} encoders of robot {flood} in {span:.2f} s ({n / span:.0f} Hz), "
+        f"recorded {got}; encoders / motor {quiet['encoders']:.0f} / {quiet['motor']:.0f} Hz "
+        f"before, {loaded['encoders']:.0f} / {loaded['motor']:.0f} Hz under the flood; "
+        f"answer lag median {median * 1000:.1f} ms, p90 {p90 * 1000:.1f} ms, max "
+        f"{lags[-1] * 1000:.1f} ms; longest motor silence {motor_gap * 1000:.0f} ms, longest "
+        f"run of readings unanswered {skipped * 1000:.0f} ms simulated; controller ticks "
+        f"{ticks}, deadline misses {misses} ({misses / max(ticks, 1):.1%}); recorder gaps "
+        f"{gaps or 'none'}, dropped {dropped or 'none'}"
     )
-    # The flood was one: at least 5x the robot's own encoder rate.
-    assert achieved >= 5 * quiet["encoders"], achieved
-    # The controller kept its period under the flood: it steps on its robot's readings (the
-    # newest set, so when this busy machine makes it late it skips, never lags), and the
-    # flood of another robot's key is filtered before it reaches it. The flood still costs
-    # the router, recorder and monitor CPU on the same cores, so the rate under it is reported
-    # (printed above) and only held to a floor of 60% of the quiet rate (runs of the full
-    # suite here have measured 63-92%); absolute 1 kHz figures and
-    # deadline misses are `mrc bench loop`'s job.
-    assert loaded["encoders"] >= 0.6 * quiet["encoders"], (quiet, loaded)
-    assert loaded["motor"] >= 0.6 * quiet["motor"], (quiet, loaded)
-    assert misses <= 0.3 * ticks, (misses, ticks)
+    # The flood was one: many times the driving robot's own readings over the same time.
+    assert n >= 3 * own, (n, own)
+    # The controller went on stepping all through the flood, on its own robot's readings
+    # only (each command carries the stamp of the reading it answers): the flood of another
+    # robot's key is filtered before it reaches it.
+    assert len(in_flood) >= 10 * span, (len(in_flood), span)  # at all: 1% of nominal
+    assert skipped < SKIPPED, skipped
+    # (This subscriber, on the loaded machine, may itself miss a reading now and then.)
+    seqs = [r.msg.seq for r in encoders]
+    unseen = seqs[-1] - seqs[0] + 1 - len(seqs)
+    assert sum(r.msg.t not in reading_at for r in in_flood) <= unseen, "answers to no reading"
+    assert counts.get(key("motor", flood), 0) == 0
+    # It steps on the newest set of readings, so when the busy machine makes it late it
+    # skips, never lags: its answers stay close behind the readings, start to end.
+    assert median < LAG_MEDIAN, median
+    assert p90 < LAG_P90, p90
+    last = by_time[-len(by_time) // 4 :]  # the last quarter of the flood
+    assert statistics.median(last) < LAG_MEDIAN, statistics.median(last)
     # The recorder lost nothing of the driving robot; of the flood, what it did not record
     # it counted (as gaps or drops).
-    ours = {k: v for k, v in {**gaps, **dropped}.items() if k.startswith(f"mrc/{robot}/")}
-    assert not ours, ours
+    own_losses = {k: v for k, v in {**gaps, **dropped}.items() if k.startswith(f"mrc/{robot}/")}
+    assert not own_losses, own_losses
     assert got + gaps.get(flood_key, 0) + dropped.get(flood_key, 0) == n

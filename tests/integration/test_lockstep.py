@@ -106,13 +106,9 @@ def test_both_runs_end_at_the_goal(runs: dict[str, LockstepRun]) -> None:
 
 
 def test_same_seed_same_messages_on_every_key(runs: dict[str, LockstepRun]) -> None:
+    # Every message counts, the stick reader's release on shutdown too (it is stamped with
+    # the last tick's simulated time, so it is the same in both runs).
     a, b = (by_topic(runs[r]) for r in ROBOTS)
-    # The stick reader's release on shutdown is stamped with the wall clock (a bug, see
-    # test_stick_release_on_stop_is_stamped_in_simulated_time); every other message counts.
-    for robot, topics in zip(ROBOTS, (a, b), strict=True):
-        release = stop_release(runs[robot], robot)
-        if release is not None and release.t > runs[robot].end.t:
-            topics["stick"] = [m for m in topics["stick"] if m is not release]
     assert set(a) == set(b)
     assert {"stick", "motor", "encoders", "ir", "reference", "odom", "truth", "run"} <= set(a)
     assert set(a) <= set(TOPICS)

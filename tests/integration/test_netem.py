@@ -86,9 +86,10 @@ def _no_contact(col: Collector, what: str, upright: bool = True) -> float:
 
 
 def _rest_deadline(cfg: Config, v0: float) -> float:
-    """Stick timeout, the link's delay, then the released reference decays with C_v/M0 (no
-    wall in sight) from v0 to 5 mm/s; plus 1.5 s for the servo's tracking lag and this
-    two-core machine's load (measured: 0.2 s over the closed form, alone)."""
+    """Simulated time to rest: the stick timeout, the link's delay, then the released
+    reference decays with C_v/M0 (no wall in sight) from v0 to 5 mm/s; plus 1.5 s for the
+    servo's tracking lag (measured: 0.2 s over the closed form). In simulated time, a
+    loaded machine, which runs the simulator slower than the wall clock, takes none of it."""
     decay = cfg.robot.mass0 / cfg.reference.c_v * math.log(v0 / 0.005)
     return cfg.timing.stick_timeout + DELAY + decay + 1.5
 
@@ -133,13 +134,17 @@ def test_impaired_stick_link_never_collides_and_a_dead_link_brings_the_robot_to_
                     tr = Truths.of(col).since(died_at)
                     return bool(tr) and abs(tr[-1].v) < 0.005
 
-                wait_until(at_rest, deadline + 10.0, "n3 at rest after the link died", 0.05)
+                wait_until(at_rest, 3 * deadline + 10.0, "n3 at rest after the link died", 0.05)
                 tr = Truths.of(col)
-                rest = next(m for m in tr.since(died_at) if abs(m.v) < 0.005)
+                after = tr.since(died_at)
+                rest = next(m for m in after if abs(m.v) < 0.005)
                 took = rest.t - tr.sim_time(died_at)
-                assert took <= deadline, (took, deadline)
+                # Truth every 5 ticks of 1 ms: simulated time, however late the ticks come.
+                simulated = (rest.seq - after[0].seq) * cfg.timing.truth_period
+                assert simulated <= deadline, (simulated, deadline)
                 report.append(
-                    f"link died at {v0:.2f} m/s: at rest {took:.2f} s later at x = {rest.x:.2f} m"
+                    f"link died at {v0:.2f} m/s: at rest {took:.2f} s later ({simulated:.2f} s "
+                    f"simulated, allowed {deadline:.2f}) at x = {rest.x:.2f} m"
                 )
                 link_up(topo.links["stick"])
                 wait_until(lambda: _at_the_wall(procs, col), 60.0, "n3 at rest at the wall", 0.1)

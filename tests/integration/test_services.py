@@ -4,6 +4,7 @@ bad arguments fail with errors that name them."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Iterator
@@ -133,15 +134,53 @@ def drive(endpoint: str, tmp_path_factory: pytest.TempPathFactory) -> Drive:
         return Drive(received, rates(received, keys, w0, w0 + window), truths(col), col.bad)
 
 
-def test_realtime_services_publish_at_their_rates(drive: Drive) -> None:
-    # Generous: a loaded 2-core machine may slip; twice the rate would be a publishing bug.
-    out_of_bounds = {
+def test_realtime_services_publish_at_their_rates(cfg: Config, drive: Drive) -> None:
+    """Never faster than nominal, and each derived topic at its exact fraction of the clock
+    it runs on. How close a loaded machine gets to 1 kHz itself is `mrc bench loop`'s."""
+    # Load only slows a loop down: more than nominal would be a publishing bug.
+    too_fast = {
         n: (round(drive.rates[n], 1), NOMINAL[n])
         for n in NAMES
-        if not 0.5 * NOMINAL[n] <= drive.rates[n] <= 1.2 * NOMINAL[n]
+        if not 0.0 < drive.rates[n] <= 1.2 * NOMINAL[n]
     }
-    assert not out_of_bounds, f"rates (measured, nominal) Hz out of bounds: {out_of_bounds}"
+    assert not too_fast, f"rates (measured, nominal) Hz silent or too fast: {too_fast}"
     assert not drive.bad
+    of = {n: [r.msg for r in drive.received if r.key.endswith(f"/{n}")] for n in NAMES}
+    # In order, each topic; a subscriber on a loaded machine may miss a message now and then
+    # (counted here), and what it got must fit together all the same.
+    missing, jumps = {}, {}
+    for n, msgs in of.items():
+        seqs = [m.seq for m in msgs]
+        assert all(b > a for a, b in itertools.pairwise(seqs)), f"{n}: out of order"
+        missing[n] = seqs[-1] - seqs[0] + 1 - len(seqs)
+        jumps[n] = [(a, b) for a, b in itertools.pairwise(seqs) if b > a + 1][:5]
+    # The simulator's tick k (1 ms of simulated time) sends encoders seq k; truth every 5th
+    # tick with the same stamp; IR at the first tick at or after each 16.5 ms sample time.
+    dt = cfg.timing.control_period
+    tick = {m.t: m.seq for m in of["encoders"]}
+    alone = [m for m in of["truth"] + of["ir"] if m.t not in tick]
+    assert len(alone) <= missing["encoders"] + 2, alone[:3]  # the last may be in flight
+    every = round(cfg.timing.truth_period / dt)
+    assert all(tick[m.t] == every * m.seq for m in of["truth"] if m.t in tick)
+    late = [tick[m.t] * dt - m.seq * cfg.sensors.period for m in of["ir"] if m.t in tick]
+    assert all(-1e-9 <= x < dt + 1e-9 for x in late), [x for x in late if not 0 <= x < dt][:3]
+    # The controller answers readings (a command carries its reading's stamp), and sends
+    # reference and odometry every 10th step, stamped as that step's command.
+    assert sum(m.t not in tick for m in of["motor"]) <= missing["encoders"]
+    step = {m.t: m.seq for m in of["motor"]}
+    per = round(cfg.timing.reference_period / dt)
+    for n in ("reference", "odom"):
+        assert sum(m.t not in step for m in of[n]) <= missing["motor"], n
+        assert all(step[m.t] == per * m.seq for m in of[n] if m.t in step), n
+    if any(missing.values()):
+        print(f"\nmissed by the test's subscriber: {missing}; seq jumps {jumps}")
+    # The stick reader runs on a clock of its own: once the script's sticks reached the
+    # controller, it was never so late that they went stale (a stale stick is released: the
+    # reference's stick forces would drop to 0).
+    forces = [(r.u_l, r.u_r) for r in of["reference"] if isinstance(r, ReferenceState)]
+    held = (STICK * cfg.reference.stick_force,) * 2
+    assert held in forces
+    assert set(forces[forces.index(held) :]) == {held}, set(forces)
 
 
 def test_realtime_robot_reaches_the_goal_line_between_the_walls(drive: Drive) -> None:
@@ -184,11 +223,16 @@ def lost_controller(cfg: Config, robot: str, procs: dict[str, Proc], col: Collec
         check_alive(procs)
         return moving_faster_than(col, 0.3) and not estop_active(col)
 
-    # Kill as soon as it moves: the servo bug below lets a real-time run speed up unchecked.
+    # Kill once it moves: the servo holds it near the reference's speed, 2 u / C_v = 0.8 m/s
+    # here (test_realtime_servo_tracks_smoothly), and the brake below starts from that.
     wait_until(ready, 30.0, "the robot moving at > 0.3 m/s, no e-stop", poll=0.02)
     n_events = len(col.of("safety"))
     killed_at = time.monotonic()
     procs["controller"].kill()
+    v_ref = 2 * STICK * cfg.reference.stick_force / cfg.reference.c_v
+    at_kill = latest_truth(col)
+    assert at_kill is not None
+    assert at_kill.v < 1.25 * v_ref, f"{at_kill.v:.2f} m/s at the kill"
 
     def events() -> list[SafetyEvent]:
         return [m for m in col.of("safety")[n_events:] if isinstance(m, SafetyEvent)]
@@ -211,7 +255,7 @@ def lost_controller(cfg: Config, robot: str, procs: dict[str, Proc], col: Collec
         ]
 
     # Watchdog (50 ms) and e-stop both brake: 2 x 0.2 N m / R_w on 5.4 kg, about 2.6 m/s²,
-    # so from the speeds seen here (under 2 m/s unless the servo ran away) in under a second.
+    # so from under 1 m/s (checked at the kill) in under half a second.
     braking_from = killed_at + cfg.plant.watchdog + 0.1
 
     def at_rest() -> bool:

@@ -104,7 +104,12 @@ def test_reference_with_a_remembered_scan_equals_a_fresh_model() -> None:
         assert same(got[0], want[0])
         assert same(got[1], want[1])
         state = got[0]
-    assert isinstance(memo_p.range_memo, reference._RangeMemo)
+    # And the memo was in play: it holds the last scan's terms, which an equal scan (another
+    # array of the same bytes) gets back as they are, not recomputed.
+    held = memo_p.range_memo.value
+    assert held is not None
+    assert reference._ranges(memo_p, scans[2].copy()) is held
+    assert reference._ranges(memo_p, scans[1]) is not held
 
 
 def test_sinc_is_numpys() -> None:

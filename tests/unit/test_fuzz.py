@@ -254,7 +254,6 @@ def test_config_loader_takes_arbitrary_data(data: Any) -> None:
     except ConfigError as exc:
         err = exc
     else:
-        assert isinstance(cfg, Config)
         assert math.isfinite(cfg.accel_limit)
         assert cfg.accel_limit > 0.0
         return

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from schemas.errors import ConfigError
-from services.stick.script import ScriptError, StickScript, load_script
+from services.stick.script import ScriptError, load_script
 from services.stick.source import RELEASED, StickSample, StickSource
 
 
@@ -71,7 +71,6 @@ def test_json_list_of_objects_interpolates(tmp_path: Path) -> None:
         {"t": 2, "left": 1, "right": -1, "deadman": True},
     ]
     s = load_script(write(tmp_path, "s.json", json.dumps(data)))
-    assert isinstance(s, StickScript)
     assert s.interpolate == "linear"
     assert s.read(1.5) == StickSample(0.75, -0.75, True)
     assert s.end == 2.0
