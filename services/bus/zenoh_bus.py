@@ -108,6 +108,9 @@ class ZenohBus:
 
     def __init__(self, settings: BusSettings) -> None:
         self.settings = settings
+        # Zenoh's own log (a link closed, a lease expired) on stderr, in the service's log:
+        # errors by default, more with RUST_LOG (e.g. RUST_LOG=zenoh=warn).
+        zenoh.try_init_log_from_env()
         try:
             self.session = zenoh.open(zenoh_config(settings))
         except zenoh.ZError as exc:
