@@ -17,7 +17,7 @@ from schemas.config import Config
 from services.experiment.folder import read_manifest, study_folder, trial_files
 from services.inprocess import run_inprocess
 from services.trial import TrialSpec
-from tests.support.procs import MRC
+from tests.support.procs import MRC, RT_PRIORITY
 from tests.support.trials import write_course
 
 pytestmark = pytest.mark.slow
@@ -107,7 +107,10 @@ def test_realtime_trial_stamps_every_service_in_the_run_s_time(tmp_path: Path) -
     run's start, so messages that arrive together carry about the same t."""
     course = write_course(tmp_path)
     out = tmp_path / "rt"
-    run_experiment(course, out, "--realtime", "--operators", "1", "--conditions", "a3", "--seed=2")
+    run_experiment(
+        course, out, "--realtime", "--rt-priority", RT_PRIORITY,
+        "--operators", "1", "--conditions", "a3", "--seed=2",
+    )  # fmt: skip
     [log] = trial_logs(out)
     arrivals: dict[str, list[tuple[int, float]]] = {}
     with log.open("rb") as f:

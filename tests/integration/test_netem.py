@@ -29,7 +29,7 @@ from tests.support.faults import (
     topology,
     write_dead_end,
 )
-from tests.support.procs import MRC, Proc, wait_until
+from tests.support.procs import MRC, REAL_TIME_SERVICES, RT_PRIORITY, Proc, wait_until
 from tests.support.trials import Collector, describe, write_straight_script
 
 pytestmark = pytest.mark.slow
@@ -53,7 +53,8 @@ def _robot(
     def run(ns: str, name: str, *args: str) -> None:
         ep = f"tcp/{topo.links[ns].outer}:{port}"
         argv = [MRC, *args, "--robot", robot, "--realtime", "-e", ep]
-        procs[name] = Proc(topo.exec(ns, argv), name)
+        env = {"MRC_RT_PRIORITY": RT_PRIORITY} if args[0] in REAL_TIME_SERVICES else None
+        procs[name] = Proc(topo.exec(ns, argv), name, env)
 
     try:
         run("robot", "simulator", "simulator", "--course", str(course))

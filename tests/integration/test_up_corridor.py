@@ -16,7 +16,7 @@ from schemas.course import load_course
 from schemas.messages import TruthState
 from services.bus import BusSettings, ZenohBus, open_bus
 from services.safety.rules import GoalLine, GoalWatch
-from tests.support.procs import Proc, mrc, wait_until
+from tests.support.procs import RT_PRIORITY, Proc, mrc, wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -58,6 +58,8 @@ def test_mrc_up_drives_the_corridor_in_real_time(tmp_path: Path) -> None:
         "MRC_STICK_SOURCE=operator:1",
         "--env",
         "MRC_CONDITION=a3",
+        "--env",
+        f"MRC_RT_PRIORITY={RT_PRIORITY}",  # router, simulator, controller: as deployed
         "--env",
         f"MRC_RUNS_DIR={tmp_path / 'runs'}",
         name="up",
