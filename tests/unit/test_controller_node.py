@@ -9,14 +9,11 @@ import gc
 import math
 import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
-from dataclasses import dataclass, field
-from typing import Generic, TypeVar
+from typing import TypeVar
 
 import pytest
 
-from schemas.codec import decode_as, encode
+from schemas.codec import encode
 from schemas.config import Config
 from schemas.messages import (
     Condition,
@@ -30,71 +27,13 @@ from schemas.messages import (
 from schemas.topics import key
 from services.bus import MemoryBus
 from services.controller.node import ControllerService, ControllerSettings
-from services.runner import Node, NodeSettings, Service, StopFlag, run_node
+from services.runner import Node, NodeSettings, StopFlag, run_node
+from tests.support.nodes import Inbox, serving
 from tests.support.procs import wait_until
 from tests.support.trials import short_spec
 
 M = TypeVar("M", bound=Message)
 DT = Config().timing.control_period  # s, the controller's period (1 ms)
-
-
-class Inbox(Generic[M]):
-    """Every message of one topic of one robot, decoded, in arrival order."""
-
-    def __init__(self, bus: MemoryBus, name: str, model: type[M], robot: str = "r1") -> None:
-        self.model = model
-        self._lock = threading.Lock()
-        self._msgs: list[M] = []
-        bus.subscribe(key(name, robot), self._on)
-
-    def _on(self, k: str, payload: bytes) -> None:
-        msg = decode_as(self.model, payload, k)
-        with self._lock:
-            self._msgs.append(msg)
-
-    @property
-    def msgs(self) -> list[M]:
-        with self._lock:
-            return list(self._msgs)
-
-
-@dataclass
-class Served:
-    """A service running in a thread on its node; `node` for its counters."""
-
-    node: Node
-    stop: StopFlag
-    thread: threading.Thread
-    errors: list[BaseException] = field(default_factory=list)
-
-
-@contextmanager
-def serving(service: Service, settings: NodeSettings, bus: MemoryBus) -> Iterator[Served]:
-    """What run_node does (setup, the liveliness token, run, close), with run in a thread and
-    the test's StopFlag, set at the end; whatever run raised is raised here."""
-    node = Node(settings, bus)
-    service.setup(node)
-    node.token()
-    stop = StopFlag()
-    served = Served(node, stop, threading.Thread())
-
-    def target() -> None:
-        try:
-            service.run(node, stop)
-        except BaseException as exc:
-            served.errors.append(exc)
-
-    served.thread = threading.Thread(target=target, name=settings.name, daemon=True)
-    served.thread.start()
-    try:
-        yield served
-    finally:
-        stop.set()
-        served.thread.join(30.0)
-        node.close()
-    assert not served.thread.is_alive(), "run() did not return after stop"
-    if served.errors:
-        raise served.errors[0]
 
 
 def controller(

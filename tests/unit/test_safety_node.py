@@ -7,9 +7,6 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
-from dataclasses import dataclass, field
 
 import pytest
 
@@ -25,49 +22,13 @@ from schemas.messages import (
 )
 from schemas.topics import alive_key, key
 from services.bus import MemoryBus
-from services.runner import Node, NodeSettings, Service, StopFlag
+from services.runner import Node, NodeSettings
 from services.safety.node import ESTOP_ON_STALE, STALE_TOPICS, SafetyMonitor, SafetySettings
+from tests.support.nodes import serving
 from tests.support.procs import wait_until
 from tests.support.trials import short_spec
 
 CFG = Config()
-
-
-@dataclass
-class Served:
-    node: Node
-    stop: StopFlag
-    thread: threading.Thread
-    errors: list[BaseException] = field(default_factory=list)
-
-
-@contextmanager
-def serving(service: Service, settings: NodeSettings, bus: MemoryBus) -> Iterator[Served]:
-    """What run_node does (setup, the liveliness token, run, close), with run in a thread
-    and the test's StopFlag, set at the end; whatever run raised is raised here."""
-    node = Node(settings, bus)
-    service.setup(node)
-    node.token()
-    stop = StopFlag()
-    served = Served(node, stop, threading.Thread())
-
-    def target() -> None:
-        try:
-            service.run(node, stop)
-        except BaseException as exc:
-            served.errors.append(exc)
-
-    served.thread = threading.Thread(target=target, name=settings.name, daemon=True)
-    served.thread.start()
-    try:
-        yield served
-    finally:
-        stop.set()
-        served.thread.join(30.0)
-        node.close()
-    assert not served.thread.is_alive(), "run() did not return after stop"
-    if served.errors:
-        raise served.errors[0]
 
 
 class Events:
