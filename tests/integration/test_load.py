@@ -30,6 +30,8 @@ from tests.support.trials import write_straight_script as script
 
 pytestmark = pytest.mark.slow
 
+NORMAL = {"MRC_RT_PRIORITY": "0"}
+
 FLOOD_RATE = 10_000.0  # Hz: 10x the 1 kHz of a robot's encoders
 FLOOD_S = 3.0
 # A motor command answers a reading within this (arrival to arrival at one subscriber). A
@@ -52,7 +54,10 @@ def test_flood_on_another_robots_key_controller_keeps_answering_and_recorder_cou
     tmp_path: Path,
 ) -> None:
     robot, flood = "load", "flood"
-    router, endpoint = start_router()
+    # At normal priority: a SCHED_FIFO router forwarding a flood holds a core from an
+    # equal-priority controller for seconds (FIFO does not share a core between equals), and
+    # what this checks is the per-robot filtering, not the 1 kHz timing (README).
+    router, endpoint = start_router(env=NORMAL)
     logs = tmp_path / "logs"
     procs: dict[str, Proc] = {}
     try:
@@ -63,7 +68,7 @@ def test_flood_on_another_robots_key_controller_keeps_answering_and_recorder_cou
             )  # fmt: skip
             procs["recorder"].wait_line(lambda s: s.startswith("recording"), 30.0)
             course, stick = write_course(tmp_path), script(tmp_path, 0.3, 600.0)
-            procs.update(start_realtime(endpoint, robot, course, stick))
+            procs.update(start_realtime(endpoint, robot, course, stick, env=NORMAL))
 
             def driving() -> bool:
                 check_alive(procs)

@@ -100,10 +100,10 @@ def mrc(*args: str, name: str | None = None, env: dict[str, str] | None = None) 
     return Proc([MRC, *args], name or " ".join(args[:2]), env)
 
 
-def start_router(port: int | None = None) -> tuple[Proc, str]:
+def start_router(port: int | None = None, env: dict[str, str] | None = None) -> tuple[Proc, str]:
     """`mrc router` on a free port; returns it once it says it is ready, and its endpoint."""
     port = port or free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    proc = mrc("router", "--listen", endpoint, name="router")
+    proc = mrc("router", "--listen", endpoint, name="router", env=env)
     proc.wait_line(lambda s: "ready" in s, 20.0)
     return proc, endpoint
