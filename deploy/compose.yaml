@@ -40,7 +40,7 @@ x-mrc-environment: &environment
   MRC_USER:                   # no value: passed through from the shell when set
   MRC_PASSWORD:
 
-# Router, simulator and controller: SCHED_FIFO at MRC_RT_PRIORITY for real-time runs (0 =
+# Router, simulator, controller and stick reader: SCHED_FIFO at MRC_RT_PRIORITY for real-time runs (0 =
 # normal scheduling). Containers need the SYS_NICE capability for it (cap_add below).
 x-mrc-rt-environment: &rt-environment
   <<: *environment
@@ -95,7 +95,8 @@ services:
   stick:
     <<: *image
     command: [stick, --source, "${MRC_STICK_SOURCE:-operator:${MRC_OPERATOR:-1}}"]
-    environment: *environment
+    environment: *rt-environment
+    cap_add: [SYS_NICE]
     volumes: [*config]
     depends_on: [controller]
     restart: on-failure

@@ -174,6 +174,7 @@ def stick(
     connect: ConnectOpt = None,
     user: UserOpt = None,
     password: PasswordOpt = None,
+    rt_priority: RtPriorityOpt = 0,
     verbose: VerboseOpt = False,
 ) -> None:
     """Read the sticks (gamepad, keyboard, script or a synthetic operator) and publish them."""
@@ -188,7 +189,7 @@ def stick(
         ),
         load_config(config),
     )
-    _serve(svc, g, connect, user, password, robots)
+    _serve(svc, g, connect, user, password, robots, rt_priority)
 
 
 @app.command()

@@ -254,7 +254,7 @@ class Study:
             *(["--force"] if self.s.force else []),
             "--await-runs",
         )
-        stk = self._start(f"stick-{group}", "stick", "--source", "run", *common, *mode)
+        stk = self._start(f"stick-{group}", "stick", "--source", "run", *common, *mode, *rt)
         round_children = [sim, ctl, stk]
         try:
             self._wait(
