@@ -24,13 +24,13 @@ from schemas.config import Config
 from schemas.messages import EncoderReading, MotorCommand
 from schemas.topics import key
 from tests.support.faults import check_alive, latest_truth, service_summary
-from tests.support.procs import Proc, mrc, start_router, wait_until
+from tests.support.procs import RT_PRIORITY, Proc, mrc, start_router, wait_until
 from tests.support.trials import Received, collecting, rates, start_realtime, write_course
 from tests.support.trials import write_straight_script as script
 
 pytestmark = pytest.mark.slow
 
-NORMAL = {"MRC_RT_PRIORITY": "0"}
+ROUTER_BELOW = {"MRC_RT_PRIORITY": str(int(RT_PRIORITY) - 10)}
 
 FLOOD_RATE = 10_000.0  # Hz: 10x the 1 kHz of a robot's encoders
 FLOOD_S = 3.0
@@ -54,10 +54,10 @@ def test_flood_on_another_robots_key_controller_keeps_answering_and_recorder_cou
     tmp_path: Path,
 ) -> None:
     robot, flood = "load", "flood"
-    # At normal priority: a SCHED_FIFO router forwarding a flood holds a core from an
-    # equal-priority controller for seconds (FIFO does not share a core between equals), and
-    # what this checks is the per-robot filtering, not the 1 kHz timing (README).
-    router, endpoint = start_router(env=NORMAL)
+    # The router below the robot's services: a SCHED_FIFO router forwarding a flood holds a
+    # core from an equal-priority controller for seconds (FIFO does not share a core between
+    # equals), and at normal priority a busy machine does the same (README).
+    router, endpoint = start_router(env=ROUTER_BELOW)
     logs = tmp_path / "logs"
     procs: dict[str, Proc] = {}
     try:
@@ -68,7 +68,7 @@ def test_flood_on_another_robots_key_controller_keeps_answering_and_recorder_cou
             )  # fmt: skip
             procs["recorder"].wait_line(lambda s: s.startswith("recording"), 30.0)
             course, stick = write_course(tmp_path), script(tmp_path, 0.3, 600.0)
-            procs.update(start_realtime(endpoint, robot, course, stick, env=NORMAL))
+            procs.update(start_realtime(endpoint, robot, course, stick))
 
             def driving() -> bool:
                 check_alive(procs)
