@@ -85,8 +85,10 @@ def test_flood_on_another_robots_key_controller_keeps_answering_and_recorder_cou
             )  # fmt: skip
             pub.wait_line(lambda s: s.startswith("flooding"), 30.0)
             flood_from = time.monotonic()
+            flood_from_ns = time.time_ns()
             assert pub.popen.wait(60.0) == 0, pub.lines("err")[-5:]
             flood_to = time.monotonic()
+            flood_to_ns = time.time_ns()
             check_alive(procs)
             ctl = procs["controller"]
             for name in ("stick", "controller", "simulator"):
@@ -127,8 +129,11 @@ def test_flood_on_another_robots_key_controller_keeps_answering_and_recorder_cou
     with files[0].open("rb") as f:
         reader = make_reader(f)
         meta = next(dict(m.metadata) for m in reader.iter_metadata() if m.name == "mrc.recorder")
-        for _, channel, _ in reader.iter_messages(log_time_order=False):
+        logged: dict[str, list[tuple[int, bytes]]] = {k: [] for k in ours.values()}
+        for _, channel, message in reader.iter_messages(log_time_order=True):
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic in logged:
+                logged[channel.topic].append((message.log_time, message.data))
     gaps = json.loads(meta["gaps"])
     dropped = json.loads(meta["dropped"])
     flood_key = key("encoders", flood)
@@ -153,7 +158,22 @@ def test_flood_on_another_robots_key_controller_keeps_answering_and_recorder_cou
     # only (each command carries the stamp of the reading it answers): the flood of another
     # robot's key is filtered before it reaches it.
     assert len(in_flood) >= 10 * span, (len(in_flood), span)  # at all: 1% of nominal
-    assert skipped < SKIPPED, skipped
+    # Whether it kept pace, from the recorder's file (a process of its own, which lost
+    # nothing): this test's own subscriber, in the test process, starves on a loaded machine
+    # and once saw seconds of silence the recorder did not.
+    rec_tick = {
+        EncoderReading.model_validate_json(d).t: EncoderReading.model_validate_json(d).seq
+        for _, d in logged[ours["encoders"]]
+    }
+    rec_answered = [
+        rec_tick[m.t]
+        for at, d in logged[ours["motor"]]
+        if flood_from_ns <= at <= flood_to_ns
+        and (m := MotorCommand.model_validate_json(d)).t in rec_tick
+    ]
+    rec_skipped = max((b - a for a, b in itertools.pairwise(rec_answered)), default=10**9) * dt
+    print(f"recorded: longest run of readings unanswered {rec_skipped * 1000:.0f} ms simulated")
+    assert rec_skipped < SKIPPED, (rec_skipped, skipped)
     # (This subscriber, on the loaded machine, may itself miss a reading now and then.)
     seqs = [r.msg.seq for r in encoders]
     unseen = seqs[-1] - seqs[0] + 1 - len(seqs)
