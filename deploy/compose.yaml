@@ -40,8 +40,9 @@ x-mrc-environment: &environment
   MRC_USER:                   # no value: passed through from the shell when set
   MRC_PASSWORD:
 
-# Router, simulator, controller and stick reader: SCHED_FIFO at MRC_RT_PRIORITY for real-time runs (0 =
-# normal scheduling). Containers need the SYS_NICE capability for it (cap_add below).
+# Router, simulator, controller, stick reader and safety monitor: SCHED_FIFO at
+# MRC_RT_PRIORITY for real-time runs (0 = normal scheduling). Containers need the SYS_NICE
+# capability for it (cap_add below).
 x-mrc-rt-environment: &rt-environment
   <<: *environment
   MRC_RT_PRIORITY: ${MRC_RT_PRIORITY:-0}
@@ -69,7 +70,8 @@ services:
   safety:
     <<: *image
     command: [safety]
-    environment: *environment
+    environment: *rt-environment
+    cap_add: [SYS_NICE]
     volumes: [*config]
     depends_on: [router]
     restart: on-failure

@@ -214,6 +214,7 @@ def safety(
     connect: ConnectOpt = None,
     user: UserOpt = None,
     password: PasswordOpt = None,
+    rt_priority: RtPriorityOpt = 0,
     verbose: VerboseOpt = False,
 ) -> None:
     """Watch every robot: collisions, tumbles, slips, stale topics, lost services; e-stop."""
@@ -225,4 +226,4 @@ def safety(
     svc = SafetyMonitor(
         SafetySettings(robots=robots, stale_timeout=stale_timeout, stale=stale), load_config(config)
     )
-    _serve(svc, g, connect, user, password, robots)
+    _serve(svc, g, connect, user, password, robots, rt_priority)

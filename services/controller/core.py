@@ -144,13 +144,23 @@ class ControllerBatch:
             self.odom = _rows(ok, odom, self.odom)
             self.readings = np.where(ok, np.minimum(self.readings + 1, 2), self.readings)
             torque = np.where(ok[:, None], torque, 0.0)
+        if estop is not None and estop.any():
+            # The driver brakes while the command says e-stop, whatever torque it carries: a
+            # servo that went on tracking would wind up against the brake and lurch at the
+            # torque limit on release. Tracking starts again, as after a break.
+            torque = np.where(estop[:, None], 0.0, torque)
+            self._resync_rows(estop)
         return ControlStep(torque=torque, ref=out, odom=self.odom)
 
     def resync(self) -> None:
         """Track every robot again as at start-up: the next counts are only recorded (torque
         0) and the ones after take over from the measured speeds."""
-        self.readings = np.zeros(self.b, dtype=np.int64)
-        self.servo = dataclasses.replace(self.servo, initialised=np.zeros(self.b, dtype=np.bool_))
+        self._resync_rows(np.ones(self.b, dtype=np.bool_))
+
+    def _resync_rows(self, rows: BoolArray) -> None:
+        self.readings = np.where(rows, 0, self.readings)
+        initialised = self.servo.initialised & ~rows
+        self.servo = dataclasses.replace(self.servo, initialised=initialised)
 
     def _take_over(
         self, second: BoolArray, counts: IntArray, odom: OdomState, dt: float
@@ -159,7 +169,9 @@ class ControllerBatch:
         turned since the first start from the measured speeds (the odometry's v, ω and the
         servo's wheel speeds, from the same two readings)."""
         moved = counts - self.servo.last_counts
-        take = second & (moved != 0).any(axis=1)
+        # Wheels that did not turn are at rest: after a break or an e-stop the reference
+        # must start from that too, not from the speed it had when it was cut off.
+        take = second
         if not take.any() or not dt > 0.0:
             return self.ref, self.servo
         measured = RefState.from_measured(odom.v, odom.omega)

@@ -46,7 +46,7 @@ class StudySettings:
     round_timeout: float = 900.0  # s of wall time a round may take
     ready_timeout: float = 60.0
     close_timeout: float = 60.0  # s for the recorder to close every trial's file
-    rt_priority: int = 0  # real time: SCHED_FIFO for router, simulators, controllers
+    rt_priority: int = 0  # real time: SCHED_FIFO for every service but the recorder
 
 
 @dataclass
@@ -170,7 +170,8 @@ class Study:
             bus.subscribe(topic("run").wildcard(), self._on_run)
             bus.subscribe(topic("recording").wildcard(), self._on_recording)
             rec = self._start("recorder", "record", "--out", str(self.s.out_dir))
-            saf = self._start("safety", "safety", *([] if not self.s.lockstep else ["--no-stale"]))
+            watch = ["--no-stale"] if self.s.lockstep else self._rt()
+            saf = self._start("safety", "safety", *watch)
             self.on_status("waiting for the recorder and the safety monitor")
             self._wait(
                 "recorder and safety monitor",

@@ -29,6 +29,10 @@ ESTOP_ON_LOST = frozenset({"controller", "simulator"})
 HEARD_CAPACITY = 4096
 
 
+# Stale checks missed in a row before the monitor takes itself, not the robot, to be silent.
+MISSED_CHECKS = 5
+
+
 class SafetySettings(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -96,7 +100,7 @@ class SafetyMonitor:
                 name=name,
                 pub=self._node.publisher("safety", robot=name),
                 rules=SafetyRules(self.cfg),
-                stale=StaleWatch(dict.fromkeys(STALE_TOPICS, timeout)),
+                stale=StaleWatch(dict.fromkeys(STALE_TOPICS, timeout), self._max_gap),
             )
             self._robots[name] = r
         return r
@@ -125,7 +129,7 @@ class SafetyMonitor:
             r = self._robot(robot)
             if msg.kind == "start":
                 r.rules = SafetyRules(self.cfg)
-                r.stale = StaleWatch(dict(r.stale.timeouts))
+                r.stale = StaleWatch(dict(r.stale.timeouts), self._max_gap)
                 r.in_trial, r.clock = True, None  # a new run: the simulator's clock restarts
             else:
                 r.in_trial = False  # a finished robot going quiet is not stale
@@ -175,7 +179,17 @@ class SafetyMonitor:
                 for name in ESTOP_ON_STALE:
                     self._set_estop(r, f"stale:{name}", name in r.stale.stale, t)
 
+    @property
+    def _max_gap(self) -> float:
+        # Checks this far apart: the monitor itself was starved (StaleWatch.max_gap).
+        return MISSED_CHECKS * self.s.check_period
+
     def run(self, node: Node, stop: StopFlag) -> None:
+        last = time.monotonic()
         while not stop:
             stop.event.wait(self.s.check_period)
-            self.check(time.monotonic(), node.now())
+            now = time.monotonic()
+            if now - last > self._max_gap:
+                node.counters.deadline_misses += 1
+            last = now
+            self.check(now, node.now())

@@ -291,13 +291,23 @@ class StaleWatch:
 
     Pure: the caller passes `now` (s). A topic never seen is timed from the first call.
     The end of a stale episode is reported by the next `check`, at the time it came back.
+
+    `max_gap` (s): checks further apart than this mean the watcher itself was not running (a
+    starved process hears nothing either); the time past it is not counted as anyone's
+    silence, so a busy machine does not make the monitor e-stop a robot that was talking all
+    along. `blind` sums that time.
     """
 
-    def __init__(self, timeouts: Mapping[str, float]) -> None:
+    def __init__(self, timeouts: Mapping[str, float], max_gap: float | None = None) -> None:
         for name, timeout in timeouts.items():
             if not (timeout > 0.0 and math.isfinite(timeout)):
                 raise ConfigError("stale timeouts", name, f"must be a positive time, got {timeout}")
+        if max_gap is not None and not (max_gap > 0.0 and math.isfinite(max_gap)):
+            raise ConfigError("stale watch", "max_gap", f"must be a positive time, got {max_gap}")
         self.timeouts = dict(timeouts)
+        self.max_gap = max_gap
+        self.blind = 0.0
+        self._checked: float | None = None
         self._origin: float | None = None
         self._last: dict[str, float] = {}
         self._stale: dict[str, float] = {}  # topic -> when it was last heard of
@@ -326,6 +336,14 @@ class StaleWatch:
         """Ends since the last check, then a start for each topic that has just gone stale."""
         if self._origin is None:
             self._origin = now
+        if self.max_gap is not None and self._checked is not None:
+            lost = now - self._checked - self.max_gap
+            if lost > 0.0:
+                self.blind += lost
+                self._origin += lost
+                for topic in self._last:
+                    self._last[topic] = min(now, self._last[topic] + lost)
+        self._checked = now
         out, self._ends = self._ends, []
         for topic, timeout in self.timeouts.items():
             if topic in self._stale:

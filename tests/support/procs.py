@@ -88,13 +88,13 @@ class Proc:
 # that a test of their 1 kHz loops does not depend on an idle machine; refused (no right to
 # it), they warn and run at normal priority.
 RT_PRIORITY = "50"
-REAL_TIME_SERVICES = frozenset({"router", "simulator", "controller", "stick"})
+REAL_TIME_SERVICES = frozenset({"router", "simulator", "controller", "stick", "safety"})
 
 
 def mrc(*args: str, name: str | None = None, env: dict[str, str] | None = None) -> Proc:
-    """Start `mrc ARGS...` as a subprocess; a router, and a simulator, controller or stick
-    reader on the wall clock (not --lockstep), at real-time priority unless `env` says
-    otherwise."""
+    """Start `mrc ARGS...` as a subprocess; a router, and a simulator, controller, stick
+    reader or safety monitor on the wall clock (not --lockstep), at real-time priority unless
+    `env` says otherwise."""
     env = dict(env or {})
     if args and args[0] in REAL_TIME_SERVICES and "--lockstep" not in args:
         env.setdefault("MRC_RT_PRIORITY", RT_PRIORITY)

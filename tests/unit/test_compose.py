@@ -569,13 +569,12 @@ def test_shipped_compose_file(tmp_path: Path) -> None:
     assert plan.stop_order[-1] == "router"
     order = [p.name for p in plan.processes]
     assert order.index("simulator") < order.index("controller") < order.index("stick")
-    # Real-time priority: off unless asked, then for router, simulator, controller and stick
-    # reader only.
+    # Real-time priority: off unless asked, then for every service but the recorder.
     assert plan.process("simulator").env["MRC_RT_PRIORITY"] == "0"
     rt = load_compose(REPO / "deploy" / "compose.yaml", {**variables, "MRC_RT_PRIORITY": "50"})
     assert rt.services["router"].command[-2:] == ("--rt-priority", "50")
     prio = {n: s.environment.get("MRC_RT_PRIORITY") for n, s in rt.services.items()}
-    assert prio == {"router": None, "recorder": None, "safety": None, "stick": "50",
+    assert prio == {"router": None, "recorder": None, "safety": "50", "stick": "50",
                     "simulator": "50", "controller": "50"}  # fmt: skip
     embedded = plan_launch(rt, EP, mrc=MRC, environ={}).process("router").argv
     assert embedded == (*MRC, "router", "--listen", EP, "--rt-priority", "50")

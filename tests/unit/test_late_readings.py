@@ -25,11 +25,20 @@ class Outcome:
     final_speed: float  # m/s
 
 
-def drive(cfg: Config, delay: int, miss: float, stall_p: float, stall: int, seed: int) -> Outcome:
+def drive(
+    cfg: Config,
+    delay: int,
+    miss: float,
+    stall_p: float,
+    stall: int,
+    seed: int,
+    estop: range = range(0),
+) -> Outcome:
     """Full sticks for 2 s down the corridor, then released, for 6 s at 1 kHz. Each period a
     reading is missed with probability `miss`, a stall of `stall` periods starts with
     probability `stall_p`; a command acts `delay` periods after its reading; the driver
-    brakes when its newest command is older than its watchdog and reports what it applied."""
+    brakes when its newest command is older than its watchdog, or while the command carries
+    an e-stop (the periods in `estop`, sticks still held), and reports what it applied."""
     course = load_course_text(course_path("corridor").read_text(), "corridor", 0.16)
     rng = np.random.default_rng(seed)
     sim = SimulatorBatch(cfg, course, [(seed, 1)])
@@ -37,14 +46,15 @@ def drive(cfg: Config, delay: int, miss: float, stall_p: float, stall: int, seed
     ctl = ControllerBatch(cfg, ["a3"], [start])
     dt, watchdog = cfg.timing.control_period, cfg.plant.watchdog
     ranges = np.full((1, 4 * cfg.reference.m), np.nan)
-    pending: list[tuple[int, np.ndarray]] = []
-    command, command_at = np.zeros((1, 2)), 0
+    pending: list[tuple[int, np.ndarray, bool]] = []
+    command, command_at, stopped = np.zeros((1, 2)), 0, False
     last: int | None = None
     stalled_until, resyncs, peak, slid = -1, 0, 0.0, False
     for k in range(6000):
         while pending and pending[0][0] <= k:
-            command, command_at = pending.pop(0)[1], k
-        brake = np.array([(k - command_at) * dt > watchdog])
+            _, command, stopped = pending.pop(0)
+            command_at = k
+        brake = np.array([(k - command_at) * dt > watchdog or stopped])
         if k > 0:
             sim.physics(command, brake, dt)
         counts = sim.encoders()
@@ -60,8 +70,9 @@ def drive(cfg: Config, delay: int, miss: float, stall_p: float, stall: int, seed
                 resyncs += 1
             applied = np.where(brake[:, None], -cfg.plant.brake_torque * np.sign(command), command)
             sticks = np.array([[1.0, 1.0]]) if k * dt < 2.0 else np.zeros((1, 2))
-            step = ctl.step(sticks, ranges, counts, step_dt, np.zeros(1, bool), applied=applied)
-            pending.append((k + delay, step.torque.copy()))
+            e_stop = np.array([k in estop])
+            step = ctl.step(sticks, ranges, counts, step_dt, e_stop, applied=applied)
+            pending.append((k + delay, step.torque.copy(), bool(e_stop[0])))
         if k >= 10:
             peak = max(peak, abs(float(sim.state.accel[0])))
         slid |= bool(sim.obj.sliding[0])
@@ -98,6 +109,18 @@ def test_late_and_missed_readings_neither_slide_nor_topple_the_object(
     assert abs(o.final_speed) < 0.005, o  # at rest after the sticks are released
     if stall * cfg.timing.control_period > 0.5 * cfg.plant.watchdog:
         assert o.resyncs > 0, o
+
+
+@pytest.mark.parametrize("stop", [range(1000, 1300), range(500, 520), range(1500, 3000)])
+def test_the_end_of_an_estop_does_not_lurch(cfg: Config, stop: range) -> None:
+    """The driver brakes while the command says e-stop, whatever torque comes with it; the
+    sticks stay forward. At the release the robot must start again within g cot δ, not at
+    the torque limit (15 m/s²: a servo that went on chasing a reference the brake held back
+    toppled the cup in `mrc up` on a loaded machine)."""
+    o = drive(cfg, delay=1, miss=0.0, stall_p=0.0, stall=0, seed=1, estop=stop)
+    assert not o.toppled, o
+    assert not o.slid, o
+    assert o.peak_accel < 1.1 * cfg.object.tip_accel, o
 
 
 def test_elapsed_covers_the_whole_gap_and_breaks_off_past_half_the_watchdog() -> None:

@@ -171,6 +171,31 @@ def test_stale_timing() -> None:
     assert s3.t == 0.85
 
 
+def test_a_watcher_that_did_not_run_does_not_call_the_others_silent() -> None:
+    """Checks 20 ms apart; then the watcher's own process is starved for 0.4 s (on a loaded
+    machine it hears nothing either): not a stale topic. A topic that stays silent after the
+    watcher is back is stale once its timeout has passed in time the watcher saw."""
+    watch = StaleWatch({"truth": 0.25}, max_gap=0.1)
+    t = 0.0
+    while t < 1.0:
+        watch.seen("truth", t)
+        assert watch.check(t) == []
+        t = round(t + 0.02, 10)
+    assert watch.check(1.0 + 0.4) == []  # the last truth at 0.98: 0.42 s, 0.32 of them blind
+    assert watch.blind == pytest.approx(1.4 - 0.98 - 0.1)
+    watch.seen("truth", 1.41)
+    for k in range(1, 12):
+        assert watch.check(1.41 + 0.02 * k) == []
+    (s,) = watch.check(1.41 + 0.26)  # silent for 0.26 s the watcher saw
+    assert (s.kind, s.phase) == ("stale", "start")
+    assert watch.stale == {"truth"}
+    unwatched = StaleWatch({"truth": 0.25})  # no max_gap: every second counts
+    unwatched.seen("truth", 0.0)
+    assert [o.phase for o in unwatched.check(0.4)] == ["start"]
+
+
 def test_stale_refuses_bad_timeouts() -> None:
     with pytest.raises(ConfigError, match="truth"):
         StaleWatch({"truth": 0.0})
+    with pytest.raises(ConfigError, match="max_gap"):
+        StaleWatch({"truth": 0.25}, max_gap=float("nan"))
