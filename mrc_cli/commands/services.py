@@ -162,7 +162,7 @@ def stick(
         typer.Option(
             "--source",
             envvar="MRC_STICK_SOURCE",
-            help="operator[:N] | script:FILE | keyboard | gamepad[:DEVICE] | run",
+            help="operator[:N] | script:FILE | keyboard | gamepad[:DEVICE] | console | run",
         ),
     ] = "operator:1",
     robot: RobotsOpt = None,
@@ -177,11 +177,22 @@ def stick(
     rt_priority: RtPriorityOpt = 0,
     verbose: VerboseOpt = False,
 ) -> None:
-    """Read the sticks (gamepad, keyboard, script or a synthetic operator) and publish them."""
+    """Read the sticks (gamepad, keyboard, script, a synthetic operator, or a person at the
+    web console) and publish them."""
     from services.stick.node import StickService, StickSettings
 
     setup_logging(verbose)
     robots = _robots(robot)
+    if source == "console":
+        from mrc_cli.commands.console import console_from_env
+        from schemas.errors import ConfigError
+
+        if lockstep or len(robots) != 1:
+            raise ConfigError(
+                "stick", "--source console", "drives one robot in real time (no --lockstep)"
+            )
+        console_from_env(robots[0], course, config, connect, user, password, rt_priority)
+        return
     g = group or robots[0]
     svc = StickService(
         StickSettings(

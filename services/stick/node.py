@@ -51,7 +51,8 @@ def open_source(spec: str) -> StickSource:
 
         return GamepadSource(arg or None)
     raise StickSourceError(
-        f"--source {spec!r}: use operator[:N], script:FILE, keyboard, gamepad[:DEVICE] or run"
+        f"--source {spec!r}: use operator[:N], script:FILE, keyboard, gamepad[:DEVICE], console "
+        "or run"
     )
 
 
