@@ -94,10 +94,19 @@ services:
     depends_on: [simulator]
     restart: on-failure
 
+  # MRC_STICK_SOURCE=console: a person drives from the web console (mrc console) this
+  # process then serves at MRC_CONSOLE_PORT; beyond loopback (Docker: MRC_CONSOLE_HOST=0.0.0.0)
+  # the URL it prints carries a token.
   stick:
     <<: *image
     command: [stick, --source, "${MRC_STICK_SOURCE:-operator:${MRC_OPERATOR:-1}}"]
-    environment: *rt-environment
+    environment:
+      <<: *rt-environment
+      MRC_CONSOLE_HOST: ${MRC_CONSOLE_HOST:-127.0.0.1}
+      MRC_CONSOLE_PORT: ${MRC_CONSOLE_PORT:-8090}
+      MRC_CONSOLE_TOKEN: ${MRC_CONSOLE_TOKEN:-}
+      MRC_CONSOLE_HIDE_CONDITION: ${MRC_CONSOLE_HIDE_CONDITION:-}
+    ports: ["${MRC_CONSOLE_PORT:-8090}:${MRC_CONSOLE_PORT:-8090}"]
     cap_add: [SYS_NICE]
     volumes: [*config]
     depends_on: [controller]

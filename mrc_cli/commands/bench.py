@@ -16,7 +16,9 @@ from mrc_cli.app import app, fail, handles_errors
 
 Which = Annotated[
     str,
-    typer.Argument(help="latency | loop | lockstep | batch | recorder | study | report | all"),
+    typer.Argument(
+        help="latency | loop | lockstep | batch | recorder | study | report | console | all"
+    ),
 ]
 
 

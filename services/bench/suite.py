@@ -18,7 +18,7 @@ from services.bench.report import run_report
 from services.bench.steps import run_batch
 from services.bench.study import run_study
 
-TARGETS = ("latency", "loop", "lockstep", "batch", "recorder", "study", "report")
+TARGETS = ("latency", "loop", "lockstep", "batch", "recorder", "study", "report", "console")
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,10 @@ def run(
                 repeats=opts.recorder_repeats,
                 rates=RATES,
             )
+        elif name == "console":
+            from services.bench.console import run_console
+
+            res = run_console(w / name, presses=5 if q else 20, repeats=r)
         elif name == "study":
             res = run_study(w / name, quick=q, repeats=opts.study_repeats)
             st.study_out = Path(res.out)
