@@ -13,19 +13,21 @@ x-mrc:
   kill_timeout: 5             # s from SIGTERM to SIGKILL
   backoff: {initial: 0.5, max: 10, reset: 10}
   # Operator first, so the robot is not driven while the rest stop; recorder last of all.
-  stop_order: [stick, controller, simulator, safety, recorder]
+  stop_order: [stick, controller, simulator, safety, view, recorder]
   # `mrc up --secure`: the router with credentials and an ACL; each service logs in as the
   # user of its name with its password from env_file (both made by `mrc secrets`).
   secure:
     router_config: ${MRC_SECURE_ROUTER_CONFIG:-./router-secure.json5}
     env_file: ${MRC_SECURE_ENV_FILE:-./secrets/credentials.env}
     watcher: monitor          # the read-only user mrc up watches liveliness tokens as
+    users: {view: monitor}    # the Foxglove view only reads
   services:
     recorder: {alive: recorder}
     safety: {alive: safety}
     simulator: {alive: simulator}
     controller: {alive: controller}
     stick: {alive: stick}
+    view: {ready_line: "serving ws://"}
 
 x-mrc-image: &image
   image: mrc:${MRC_TAG:-latest}
@@ -113,3 +115,14 @@ services:
     restart: on-failure
     stdin_open: true          # the keyboard source reads the terminal
     tty: true
+
+  # The live system for the Foxglove app / Lichtblick (docs/foxglove-live.md): Open
+  # connection -> Foxglove WebSocket -> ws://127.0.0.1:8765. `mrc up --no-view` skips it.
+  view:
+    <<: *image
+    command: [view, --host, "${MRC_VIEW_HOST:-127.0.0.1}", --port, "${MRC_VIEW_PORT:-8765}"]
+    environment: *environment
+    volumes: [*config]
+    ports: ["${MRC_VIEW_PORT:-8765}:${MRC_VIEW_PORT:-8765}"]
+    depends_on: [router]
+    restart: on-failure

@@ -48,6 +48,9 @@ def up(
         float | None,
         typer.Option(help="readiness timeout in s for every service (default: the file's)"),
     ] = None,
+    view: Annotated[
+        bool, typer.Option("--view/--no-view", help="start the file's Foxglove live view")
+    ] = True,
 ) -> None:
     """Start the router and the services of a compose file; stop them in order on Ctrl-C."""
     overrides: dict[str, str] = {}
@@ -68,6 +71,7 @@ def up(
         mrc=mrc_command(),
         environ={**os.environ, **overrides},
         only=names if only else None,
+        skip=() if view else ("view",),
         secure=secure,
         ready_timeout=timeout,
     )

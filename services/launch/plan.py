@@ -210,16 +210,18 @@ def plan_launch(
     mrc: Sequence[str],
     environ: Mapping[str, str],
     only: Sequence[str] | None = None,
+    skip: Sequence[str] = (),
     secure: bool = False,
     ready_timeout: float | None = None,
 ) -> LaunchPlan:
     """Turn a compose spec into local processes: the embedded router on `endpoint` replaces
     the file's router service; `tcp/router:PORT` and container paths of bind mounts are
     rewritten to the endpoint and the host paths; `mrc` is how to run the `mrc` entry point;
-    `ready_timeout` (s) replaces every readiness timeout of the file.
+    `ready_timeout` (s) replaces every readiness timeout of the file; the services in `skip`
+    (those the file has) are left out.
     """
     router_cfg = _secure_router_config(spec) if secure else None
-    names = _chosen_services(spec, only)
+    names = [n for n in _chosen_services(spec, only) if n not in skip]
     chosen = {spec.router, *names}
     credentials = _secure_credentials(spec, names) if secure else {}
     processes = [_router_process(spec, endpoint, mrc, environ, router_cfg)]

@@ -553,12 +553,17 @@ def test_shipped_compose_file(tmp_path: Path) -> None:
         "simulator",
         "controller",
         "stick",
+        "view",
     }
     assert spec.services["router"].restart == RestartPolicy("unless-stopped")
     for name, s in spec.services.items():
         if name != "router":
             assert s.restart == RestartPolicy("on-failure")
-            assert s.readiness.alive in {"simulator", "controller", "stick", "safety", "recorder"}
+            if name == "view":  # it declares no token it may not (secure: the read-only user)
+                assert s.readiness.line is not None
+            else:
+                services = {"simulator", "controller", "stick", "safety", "recorder"}
+                assert s.readiness.alive in services
             assert s.environment["MRC_CONNECT"] == "tcp/router:7447"
     plan = plan_launch(spec, EP, mrc=MRC, environ={})
     assert plan.process("stick").argv == (*MRC, "stick", "--source", "operator:4")
@@ -567,6 +572,9 @@ def test_shipped_compose_file(tmp_path: Path) -> None:
     assert plan.process("simulator").env["MRC_CONFIG"] == str(cfg)
     assert plan.stop_order[0] == "stick"
     assert plan.stop_order[-1] == "router"
+    assert plan.process("view").argv == (*MRC, "view", "--host", "127.0.0.1", "--port", "8765")
+    no_view = plan_launch(spec, EP, mrc=MRC, environ={}, skip=("view",))
+    assert "view" not in [p.name for p in no_view.processes]
     order = [p.name for p in plan.processes]
     assert order.index("simulator") < order.index("controller") < order.index("stick")
     # Real-time priority: off unless asked, then for every service but the recorder.
@@ -575,7 +583,7 @@ def test_shipped_compose_file(tmp_path: Path) -> None:
     assert rt.services["router"].command[-2:] == ("--rt-priority", "50")
     prio = {n: s.environment.get("MRC_RT_PRIORITY") for n, s in rt.services.items()}
     assert prio == {"router": None, "recorder": None, "safety": "50", "stick": "50",
-                    "simulator": "50", "controller": "50"}  # fmt: skip
+                    "simulator": "50", "controller": "50", "view": None}  # fmt: skip
     embedded = plan_launch(rt, EP, mrc=MRC, environ={}).process("router").argv
     assert embedded == (*MRC, "router", "--listen", EP, "--rt-priority", "50")
 

@@ -248,6 +248,7 @@ def config_like(draw: st.DrawFn) -> Any:
 @example(data={"reference": {"m": 3}})
 @example(data={"plant": {"encoder_ppr": 10**400}})
 @example(data={"object": {"mu_kinetic": 0.9}})
+@example(data={".": None})
 def test_config_loader_takes_arbitrary_data(data: Any) -> None:
     try:
         cfg = config_from_data(data, "fuzz.toml")
@@ -260,8 +261,10 @@ def test_config_loader_takes_arbitrary_data(data: Any) -> None:
     assert err.source == "fuzz.toml"
     assert err.field
     head = err.field.split(".")[0]
-    top = set(data) if isinstance(data, dict) else set()
-    assert err.field == "<root>" or head in SECTIONS or head in top, err
+    top = {str(k) for k in data} if isinstance(data, dict) else set()
+    # A key may itself hold dots ('.' names the key '.'): it is named whole.
+    named_key = any(err.field == k or err.field.startswith(f"{k}.") for k in top)
+    assert err.field == "<root>" or head in SECTIONS or named_key, err
 
 
 # ------------------------------------------------------------------ the stick path
