@@ -45,3 +45,7 @@ services:
   stick:
     <<: *credentials
     environment: {MRC_USER: stick}
+
+  view:                           # the Foxglove view only reads: the read-only user
+    <<: *credentials
+    environment: {MRC_USER: monitor}

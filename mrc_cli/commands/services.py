@@ -191,7 +191,10 @@ def stick(
             raise ConfigError(
                 "stick", "--source console", "drives one robot in real time (no --lockstep)"
             )
-        console_from_env(robots[0], course, config, connect, user, password, rt_priority)
+        # At normal priority: under SCHED_FIFO its 60 Hz frames took the CPU a browser on
+        # the same machine needs (mrc bench console: key -> stick p50 201 -> 68 ms, the
+        # page 26 -> 60 fps beside the real-time services on two cores).
+        console_from_env(robots[0], course, config, connect, user, password, rt_priority=0)
         return
     g = group or robots[0]
     svc = StickService(

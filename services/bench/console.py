@@ -1,8 +1,12 @@
-"""`mrc bench console`: a key press in the headless browser to `stick` on Zenoh, and the
-console page's frame rate, with router, simulator, controller and console running."""
+"""`mrc bench console`: a key press in the headless browser to `stick` on Zenoh, the console
+page's frame rate, and the 1 kHz loops' missed periods, with the configuration a person's
+real-time trial runs in: router, simulator and controller under SCHED_FIFO (refused without
+the right, which the result says), the console as the stick reader, safety monitor and
+recorder."""
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 from dataclasses import dataclass
@@ -19,6 +23,8 @@ from services.bus import BusSettings, open_bus
 from services.ports import free_port
 
 ROBOT = "benchconsole"
+RT_PRIORITY = 50
+_SUMMARY = re.compile(r"(\w+) stopping;.*ticks (\d+), deadline misses (\d+)")
 
 
 @dataclass(frozen=True)
@@ -30,7 +36,10 @@ class ConsoleResult:
     release_p50_ms: Spread  # key up -> first explicit zero (deadman off)
     release_p99_ms: Spread
     page_fps: Spread  # the page's own count of frames drawn per second
-    target: str = "press p99 < 200 ms, release p99 < 250 ms, page ≥ 30 fps"
+    scheduling: str  # of router, simulator and controller
+    simulator_misses_per_10k: float  # over the services' whole life, start-up included
+    controller_misses_per_10k: float
+    target: str = "press p99 < 200 ms, release p99 < 250 ms, page ≥ 30 fps, misses < 10 per 10k"
 
 
 class _Sticks:
@@ -57,22 +66,23 @@ class _Sticks:
 
 
 def run_console(workdir: Path, presses: int = 20, repeats: int = 3) -> ConsoleResult:
-    from selenium.webdriver.common.action_chains import ActionChains
-    from selenium.webdriver.common.keys import Keys
-
     workdir.mkdir(parents=True, exist_ok=True)
-    press: list[float] = []
-    release: list[float] = []
     p50p: list[float] = []
     p99p: list[float] = []
     p50r: list[float] = []
     p99r: list[float] = []
     fps: list[float] = []
+    misses: dict[str, float] = {}
     with procs(workdir) as ps:
-        ep = ps.router()
+        rt = ["--rt-priority", str(RT_PRIORITY)]
+        ep = ps.router(*rt)
         common = ["-e", ep, "--robot", ROBOT]
-        ps.mrc("simulator", "simulator", *common)
-        ps.mrc("controller", "controller", *common, "--condition", "a4")
+        ps.mrc("record", "record", "--out", str(workdir / "rec"), "-e", ep)
+        ps.mrc("safety", "safety", "-e", ep, *rt)
+        sim = ps.mrc("simulator", "simulator", "--realtime", *rt, *common)
+        ctl = ps.mrc("controller", "controller", "--realtime", *rt, *common, "--condition", "a4")
+        # The console at normal priority, as `mrc stick --source console` runs it: under
+        # SCHED_FIFO its frames starved the browser (p50 201 ms, 26 fps).
         con = ps.mrc("console", "console", *common, "--port", str(free_port()))
         text = con.wait_text(lambda s: "open http" in s, 60.0, "the console's URL")
         url = text.split("open ", 1)[1].split()[0]
@@ -84,14 +94,7 @@ def run_console(workdir: Path, presses: int = 20, repeats: int = 3) -> ConsoleRe
                 d.get(url)
                 _wait_js(d, "window.mrcConsole.open && window.mrcConsole.state", "the page")
                 for _ in range(repeats):
-                    press, release = [], []
-                    for _ in range(presses):
-                        t0 = time.monotonic()
-                        ActionChains(d).key_down(Keys.ARROW_UP).perform()
-                        press.append(_wait(sticks, t0, True, ps.all) * 1e3)
-                        t1 = time.monotonic()
-                        ActionChains(d).key_up(Keys.ARROW_UP).perform()
-                        release.append(_wait(sticks, t1, False, ps.all) * 1e3)
+                    press, release = _presses(d, sticks, presses, ps.all)
                     p50p.append(percentile(press, 50))
                     p99p.append(percentile(press, 99))
                     p50r.append(percentile(release, 50))
@@ -99,6 +102,14 @@ def run_console(workdir: Path, presses: int = 20, repeats: int = 3) -> ConsoleRe
                     fps.append(float(d.execute_script("return window.mrcConsole.fps;")))
         finally:
             bus.close()
+        granted = all(f"SCHED_FIFO priority {RT_PRIORITY}" in p.text() for p in (sim, ctl))
+        for p in (ctl, sim):
+            p.stop()
+            m = _SUMMARY.search(p.text())
+            if m is None:
+                raise BenchError(f"{p.name} printed no summary line; log {p.log}")
+            misses[p.name] = int(m.group(3)) / max(int(m.group(2)), 1) * 1e4
+    fifo = f"SCHED_FIFO {RT_PRIORITY}"
     return ConsoleResult(
         presses=presses,
         repeats=repeats,
@@ -107,7 +118,29 @@ def run_console(workdir: Path, presses: int = 20, repeats: int = 3) -> ConsoleRe
         release_p50_ms=spread(p50r),
         release_p99_ms=spread(p99r),
         page_fps=spread(fps),
+        scheduling=fifo if granted else f"{fifo} refused (normal)",
+        simulator_misses_per_10k=misses["simulator"],
+        controller_misses_per_10k=misses["controller"],
     )
+
+
+def _presses(
+    driver: Any, sticks: _Sticks, n: int, watch: list[Any]
+) -> tuple[list[float], list[float]]:
+    """n presses of ArrowUp: ms to both sticks forward, and from the release to zero."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.keys import Keys
+
+    press: list[float] = []
+    release: list[float] = []
+    for _ in range(n):
+        t0 = time.monotonic()
+        ActionChains(driver).key_down(Keys.ARROW_UP).perform()
+        press.append(_wait(sticks, t0, True, watch) * 1e3)
+        t1 = time.monotonic()
+        ActionChains(driver).key_up(Keys.ARROW_UP).perform()
+        release.append(_wait(sticks, t1, False, watch) * 1e3)
+    return press, release
 
 
 def _wait(sticks: _Sticks, t0: float, forward: bool, watch: list[Any]) -> float:

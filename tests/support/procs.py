@@ -88,7 +88,8 @@ class Proc:
 # that a test of their 1 kHz loops does not depend on an idle machine; refused (no right to
 # it), they warn and run at normal priority.
 RT_PRIORITY = "50"
-REAL_TIME_SERVICES = frozenset({"router", "simulator", "controller", "stick", "safety", "console"})
+# The console is not among them: beside them its frames took the browser's CPU.
+REAL_TIME_SERVICES = frozenset({"router", "simulator", "controller", "stick", "safety"})
 
 
 def mrc(*args: str, name: str | None = None, env: dict[str, str] | None = None) -> Proc:

@@ -238,11 +238,16 @@ def test_docker_secure_overlay_logs_every_service_in_as_an_acl_user() -> None:
     users = set(acl_users(SHIPPED))
     services = set(base["services"]) - {"router"}
     assert set(over["services"]) - {"router"} == services
+    # A service logs in as the user of its name, or as the one x-mrc.secure.users gives it
+    # (the Foxglove view, which only reads, as the read-only monitor).
+    given = base["x-mrc"]["secure"].get("users", {})
+    assert given == {"view": "monitor"}
     for name in services:
         s = over["services"][name]
         assert s["env_file"] == ["./secrets/" + ENV_FILE]
-        assert s["environment"]["MRC_USER"] == name
-        assert name in users
+        user = given.get(name, name)
+        assert s["environment"]["MRC_USER"] == user
+        assert user in users
     router = over["services"]["router"]
     argv = router["command"]
     config_in = argv[argv.index("--config") + 1]
