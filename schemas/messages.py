@@ -165,11 +165,17 @@ class SafetyEvent(Message):
     value: Finite | None = None
 
 
-RunKind = Literal["start", "goal", "abort", "timeout", "end"]
+RunKind = Literal["ready", "go", "start", "goal", "abort", "timeout", "end"]
+# The kinds that end a run (a trial's services stop acting on it).
+RUN_ENDS: frozenset[str] = frozenset({"goal", "abort", "timeout", "end"})
 
 
 class RunEvent(Message):
-    """Run lifecycle from the experiment driver: start, goal (line crossed), abort, timeout, end."""
+    """Run lifecycle: start, goal (line crossed), abort, timeout, end (the experiment driver
+    and the simulator). A person's trial is announced first: `ready` (driver: this trial is
+    next, the console shows its ready screen) and `go` (console: the participant pressed
+    Start); `abort` also comes from the console's abort button. `practice`: a trial that is
+    logged but left out of Table 2 and Fig. 10."""
 
     run_id: str
     operator: str
@@ -178,6 +184,7 @@ class RunEvent(Message):
     seed: int
     kind: RunKind
     detail: str = ""
+    practice: bool = False
     # On `start` only, so that a log is self-contained: the course file's text, the whole
     # configuration as JSON, and the software version that ran the trial.
     course_text: str = ""

@@ -23,7 +23,8 @@ def _crc(text: str) -> int:
 
 @dataclass(frozen=True)
 class TrialSpec:
-    """One trial. `operator` is a profile number ("3") or a source spec ("script:FILE")."""
+    """One trial. `operator` is a profile number ("3"), a source spec ("script:FILE") or a
+    person ("participant:P07")."""
 
     run_id: str
     robot: str
@@ -33,6 +34,7 @@ class TrialSpec:
     course_text: str
     seed: int
     body_radius: float = 0.11
+    practice: bool = False  # logged, left out of Table 2 and Fig. 10
 
     @cached_property
     def course(self) -> Course:
@@ -46,7 +48,7 @@ class TrialSpec:
         return [self.seed, _crc(self.operator), _crc(self.condition), _PURPOSES[purpose]]
 
     def event(self, kind: RunKind, seq: int, t: float, detail: str = "") -> RunEvent:
-        """This trial's `run` event of `kind` (goal, timeout, abort, end)."""
+        """This trial's `run` event of `kind` (ready, goal, timeout, abort, end)."""
         return RunEvent(
             seq=seq,
             t=t,
@@ -57,6 +59,7 @@ class TrialSpec:
             seed=self.seed,
             kind=kind,
             detail=detail,
+            practice=self.practice,
         )
 
     def start_event(self, seq: int, t: float, cfg: Config, software: str) -> RunEvent:
@@ -81,6 +84,7 @@ class TrialSpec:
             course_text=ev.course_text,
             seed=ev.seed,
             body_radius=body_radius,
+            practice=ev.practice,
         )
 
 

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from mrc_cli.app import app, handles_errors
+from mrc_cli.app import app, fail, handles_errors
 from mrc_cli.options import ConfigOpt, RtPriorityOpt
 from schemas.config import load_config
 from schemas.course import course_path, load_course
@@ -23,7 +23,9 @@ def experiment(
     operators: Annotated[
         str,
         typer.Option(
-            "--operators", help="how many synthetic operators (1-10), a list, or script:FILE"
+            "--operators",
+            help="how many synthetic operators (1-10), a list, script:FILE, or people at the "
+            "console: participant:P07[,participant:P08]",
         ),
     ] = "10",
     conditions: Annotated[
@@ -59,6 +61,22 @@ def experiment(
         Path | None,
         typer.Option("--fig10", help="Fig. 10 PNG (default: fig10.png in the study's folder)"),
     ] = None,
+    practice: Annotated[
+        int,
+        typer.Option(
+            "--practice",
+            min=0,
+            help="practice trials before a participant's first (logged, left out of Table 2)",
+        ),
+    ] = 0,
+    hide_condition: Annotated[
+        bool,
+        typer.Option("--hide-condition", help="the participant's console does not name it"),
+    ] = False,
+    console_port: Annotated[
+        int,
+        typer.Option("--console-port", min=0, max=65535, help="the first participant's console"),
+    ] = 8090,
 ) -> None:
     """Run the study through router and services as processes, one MCAP per trial, then
     print Table 2 and the summaries (and write Fig. 10)."""
@@ -69,11 +87,19 @@ def experiment(
     from services.analysis.table import load_study, render_text
     from services.experiment.driver import Study, StudySettings, TrialEnd
     from services.experiment.folder import new_study_dir, point_latest
-    from services.experiment.plan import make_plan, parse_conditions, parse_operators
+    from services.experiment.plan import (
+        make_plan,
+        parse_conditions,
+        parse_operators,
+        participant_id,
+    )
 
     cfg = load_config(config)
     conds = parse_conditions(conditions)
     ops = parse_operators(operators)
+    people = [op for op in ops if participant_id(op) is not None]
+    if people and not realtime:
+        raise fail(f"--operators {people[0]}: a person's trials run in real time: add --realtime")
     from services.controller.guard import check_eq15
 
     check_eq15(cfg, load_course(course, cfg.robot.body_radius), force=force)
@@ -84,7 +110,7 @@ def experiment(
     # cores ten robots at 1 kHz fall so far behind that every object topples.
     default = 1 if realtime else len(ops) * len(conds)
     batch = default if side_by_side is None else side_by_side
-    plan = make_plan(ops, conds, name, text, seed, cfg, side_by_side=batch)
+    plan = make_plan(ops, conds, name, text, seed, cfg, side_by_side=batch, practice=practice)
     study_dir = new_study_dir(out)
     console = Console(stderr=True)
     console.print(f"study folder {study_dir}")
@@ -113,9 +139,12 @@ def experiment(
                 course=course,
                 force=force,
                 rt_priority=rt_priority,
+                console_port=console_port,
+                hide_condition=hide_condition,
             ),
             on_trial_end=ended,
             on_status=status,
+            on_notice=progress.console.print,
         )
         results = study.run()
     write_study_manifest(study_dir, results, name, seed)

@@ -12,6 +12,14 @@ from mrc_cli.app import app, handles_errors
 from services.analysis.table import collect_logs, load_study, render
 
 
+class Kind(StrEnum):
+    """Whose trials the report takes."""
+
+    all = "all"
+    people = "people"
+    synthetic = "synthetic"
+
+
 class ReportFormat(StrEnum):
     """Output formats of the report."""
 
@@ -34,9 +42,20 @@ def report(
     skip_bad: Annotated[
         bool, typer.Option("--skip-bad", help="report unreadable logs instead of failing")
     ] = False,
+    kind: Annotated[
+        Kind,
+        typer.Option(
+            "--kind", help="all trials, people's (participant:ID) or synthetic operators'"
+        ),
+    ] = Kind.all,
+    practice: Annotated[
+        bool,
+        typer.Option("--practice/--no-practice", help="take people's practice trials too"),
+    ] = False,
 ) -> None:
-    """Summarise trial logs: collision / tumble per operator and condition, control times."""
-    study = load_study(collect_logs(paths), skip_bad=skip_bad)
+    """Summarise trial logs: collision / tumble per operator and condition, control times.
+    Several folders (a study of people and one of synthetic operators, say) make one table."""
+    study = load_study(collect_logs(paths), skip_bad=skip_bad, kind=kind.value, practice=practice)
     for file, reason in study.bad:
         typer.echo(f"skipped {file}: {reason}", err=True)
     for row in study.rows:

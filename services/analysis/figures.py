@@ -13,7 +13,7 @@ from matplotlib.patches import Patch, Polygon
 
 from schemas.config import Config
 from schemas.errors import LogError
-from services.analysis.table import TITLES, Study
+from services.analysis.table import TITLES, Study, operator_name
 from services.analysis.trial import Trial, column
 from services.safety.rules import Occurrence
 
@@ -54,7 +54,7 @@ def fig10(study: Study, path: Path) -> Path:
     handles = [Patch(color=COLOURS[c], label=TITLES[c]) for c in study.conditions]
     handles.append(Patch(fill=False, hatch="//", label="did not finish"))
     ax.legend(handles=handles, fontsize=8, loc="upper right")
-    ax.set_xticks(x, [str(op) for op in study.operators])
+    ax.set_xticks(x, [operator_name(op) for op in study.operators])
     ax.set_xlabel("Operator")
     ax.set_ylabel("Control time [s]")
     ax.set_ylim(0.0, dnf_height * 1.25)

@@ -34,8 +34,10 @@ TITLES: dict[str, str] = {
 RECORD_FIELDS = (
     "file", "run_id", "operator", "condition", "collision", "tumble", "slip", "tumble_onset",
     "collisions", "finished", "control_time", "min_clearance", "peak_accel_ratio",
-    "stick_reversals", "duration", "undecodable",
+    "stick_reversals", "duration", "undecodable", "kind", "practice",
 )  # fmt: skip
+PERSON = "participant:"  # the operator of a person's trial: participant:ID
+KINDS = ("all", "people", "synthetic")
 PAIRS: tuple[tuple[Condition, Condition], ...] = (("a1", "a2"), ("a2", "a3"), ("a3", "a4"))
 
 
@@ -49,11 +51,18 @@ class TrialRow:
     condition: Condition
     metrics: TrialMetrics
     undecodable: int = 0  # messages of the read topics that failed to decode (skipped)
+    practice: bool = False  # a person's practice trial: listed, left out of the tables
+
+    @property
+    def kind(self) -> str:
+        """'people' for a person's trial, else 'synthetic'."""
+        return "people" if self.operator.startswith(PERSON) else "synthetic"
 
     def record(self) -> dict[str, Any]:
         """Flat record for json / csv (control_time None when not finished)."""
         own = {"file": self.file, "run_id": self.run_id, "operator": self.operator,
-               "condition": self.condition, "undecodable": self.undecodable}  # fmt: skip
+               "condition": self.condition, "undecodable": self.undecodable,
+               "kind": self.kind, "practice": self.practice}  # fmt: skip
         return {n: own[n] if n in own else getattr(self.metrics, n) for n in RECORD_FIELDS}
 
 
@@ -61,7 +70,7 @@ def row_of(trial: Trial, metrics: TrialMetrics) -> TrialRow:
     """The report row of a loaded trial."""
     i = trial.info
     bad = sum(trial.undecodable.values())
-    return TrialRow(str(trial.path), i.run_id, i.operator, i.condition, metrics, bad)
+    return TrialRow(str(trial.path), i.run_id, i.operator, i.condition, metrics, bad, i.practice)
 
 
 @dataclass(frozen=True)
@@ -163,6 +172,11 @@ def _times(
     return out
 
 
+def operator_name(op: str) -> str:
+    """How the tables name an operator: synthetic profiles by number, people by id."""
+    return f"{op[len(PERSON) :]} (person)" if op.startswith(PERSON) else op
+
+
 def _mark(flag: bool) -> str:
     return YES if flag else NO
 
@@ -171,7 +185,7 @@ def table2_rows(study: Study) -> list[list[str]]:
     """Table 2 body: operator, then collision and tumble marks per condition."""
     out = []
     for op in study.operators:
-        line = [op]
+        line = [operator_name(op)]
         for cond in study.conditions:
             cell = study.cells.get((op, cond))
             line += [NONE, NONE] if cell is None else [_mark(cell.collision), _mark(cell.tumble)]
@@ -369,18 +383,35 @@ def collect_logs(paths: Iterable[Path]) -> list[Path]:
     return out
 
 
-def load_study(files: Iterable[Path], skip_bad: bool = False) -> Study:
-    """Load each log and compute its metrics; a bad file raises LogError unless `skip_bad`."""
+def load_study(
+    files: Iterable[Path], skip_bad: bool = False, kind: str = "all", practice: bool = False
+) -> Study:
+    """Load each log and compute its metrics; a bad file raises LogError unless `skip_bad`.
+
+    `kind`: all, people (participants' trials) or synthetic; practice trials only when
+    `practice`."""
+    if kind not in KINDS:
+        raise ValueError(f"kind '{kind}' is not one of {', '.join(KINDS)}")
+    files = list(files)
     rows: list[TrialRow] = []
     bad: list[tuple[str, str]] = []
+    left_out = 0
     for path in files:
         try:
             trial = load_trial(path)
-            rows.append(row_of(trial, trial_metrics(trial)))
+            row = row_of(trial, trial_metrics(trial))
         except LogError as exc:
             if not skip_bad:
                 raise
             bad.append((exc.path, exc.reason))
+            continue
+        if (kind in ("all", row.kind)) and (practice or not row.practice):
+            rows.append(row)
+        else:
+            left_out += 1
+    if not rows and left_out:
+        what = f"kind {kind}" + ("" if practice else ", practice trials left out")
+        raise LogError(", ".join(str(f) for f in files), f"no trial is left ({what})")
     if not rows:
         raise LogError(", ".join(f for f, _ in bad) or "<none>", "no readable trial logs")
     return build_study(rows, bad)

@@ -49,6 +49,12 @@ class RunInfo:
     robot: str
     software: str
     start_t: float | None  # s, run time of the start event as the recorder saw it
+    practice: bool = False  # a practice trial: logged, left out of Table 2 and Fig. 10
+
+    @property
+    def kind(self) -> str:
+        """'people' for a person's trial (operator participant:ID), else 'synthetic'."""
+        return "people" if self.operator.startswith("participant:") else "synthetic"
 
 
 @dataclass(frozen=True)
@@ -228,6 +234,7 @@ def _run_info(run: Mapping[str, str], where: str) -> RunInfo:
         robot=run["robot"],
         software=run.get("software", ""),
         start_t=start_t,
+        practice=run.get("practice", "false") == "true",
     )
 
 

@@ -62,6 +62,7 @@ class ConsoleService:
         self._robot = robot_json(cfg)
         self._sent_version: dict[str, int] = {}
         self._pub: TopicPublisher[StickInput] | None = None
+        self._run_pub: TopicPublisher[RunEvent] | None = None
         self._node: Node | None = None
         self.access = Access.make(settings.host, settings.port, settings.token)
         self.server: ConsoleServer | None = None
@@ -73,6 +74,7 @@ class ConsoleService:
         self._node = node
         robots = (self.s.robot,)
         self._pub = node.publisher("stick", robot=self.s.robot)
+        self._run_pub = node.publisher("run", robot=self.s.robot)
         node.subscribe_robots("truth", TruthState, self._on_truth, robots)
         node.subscribe_robots("ir", IrScan, self._on_ir, robots)
         node.subscribe_robots("reference", ReferenceState, self._on_reference, robots)
@@ -148,8 +150,39 @@ class ConsoleService:
         elif kind == "release":
             with self._lock:
                 self.seat.release(page)
+        elif kind in ("start", "abort"):
+            self._run_control(page, kind)
         else:
             raise StickInputError(f"field 'type': unknown message type {kind!r}")
+
+    def _run_control(self, page: str, kind: str) -> None:
+        """The driving page's Start (the announced trial may begin: `go`) or Abort (the
+        running trial ends: `abort`); from a watching page, or with nothing to start or
+        end, ignored."""
+        with self._lock:
+            if page != self.seat.driver or self._node is None or self._run_pub is None:
+                return
+            if kind == "start":
+                base, detail = self.live.ready, "the participant pressed Start"
+            else:
+                running = self.live.start is not None and self.live.end is None
+                base, detail = (self.live.start if running else None), "aborted at the console"
+            if base is None:
+                return
+            ev = base.model_copy(
+                update={
+                    "seq": self._run_pub.next_seq(),
+                    "t": self._node.now(),
+                    "kind": "go" if kind == "start" else "abort",
+                    "detail": detail,
+                    "course_text": "",
+                    "config_json": "",
+                }
+            )
+            if kind == "start":
+                self.live.ready = None  # shown as starting until the run's start comes
+        self._node.log.info("run %s: %s (%s)", ev.run_id, ev.kind, detail)
+        self._run_pub.put(ev)
 
     def frame(self, page: str) -> str:
         now = time.monotonic()

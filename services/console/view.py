@@ -65,6 +65,7 @@ class LiveState:
     reference: ReferenceState | None = None
     start: RunEvent | None = None
     end: RunEvent | None = None
+    ready: RunEvent | None = None  # a person's next trial, announced, not yet started
     events: deque[Json] = field(default_factory=lambda: deque(maxlen=EVENTS_KEPT))
     estop: bool = False
     alive: dict[str, bool] = field(default_factory=dict)
@@ -84,8 +85,16 @@ class LiveState:
 
     def on_run(self, msg: RunEvent, now: float) -> bool:
         """A run event; True when it starts a run (the page may need a new course)."""
+        if msg.kind == "ready":
+            started = self.start is not None and self.start.run_id == msg.run_id
+            if not started:
+                self.ready = msg
+                if self.end is not None:  # the last trial is over: its state goes too
+                    self.start, self.end = None, None
+                    self.truth, self.ir, self.reference = None, None, None
+            return False
         if msg.kind == "start":
-            self.start, self.end = msg, None
+            self.start, self.end, self.ready = msg, None, None
             self.truth, self.ir, self.reference = None, None, None
             self._heard.clear()
             return True
@@ -138,6 +147,17 @@ class LiveState:
             "detail": "" if end is None else end.detail,
             "elapsed": max(0.0, (end.t if end is not None else t) - s.t),
             "control_time": end.t - s.t if end is not None and end.kind == "goal" else None,
+            "practice": s.practice,
+        }
+
+    def _announced(self, r: RunEvent) -> Json:
+        return {
+            "id": r.run_id,
+            "operator": r.operator,
+            "condition": None if self.hide_condition else r.condition,
+            "course": r.course,
+            "detail": r.detail,
+            "practice": r.practice,
         }
 
     def snapshot(self, now: float, sticks: StickSample, pages: int) -> Json:
@@ -159,6 +179,7 @@ class LiveState:
                 "condition": None if self.hide_condition else ref.condition,
             },
             "run": self._run(),
+            "ready": None if self.ready is None else self._announced(self.ready),
             "events": list(self.events),
             "estop": self.estop,
             "lost": self.lost(now),

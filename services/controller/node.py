@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict
 
 from schemas.config import Config
 from schemas.messages import (
+    RUN_ENDS,
     Condition,
     EncoderReading,
     IrScan,
@@ -165,7 +166,7 @@ class ControllerService:
                 except Exception:
                     self._poses.pop(robot, None)
                 self._dirty = True
-            else:
+            elif msg.kind in RUN_ENDS:
                 r.active = False
 
     def _on_safety(self, robot: str, msg: SafetyEvent) -> None:

@@ -27,7 +27,7 @@ from schemas.messages import RecordingEvent, RunEvent
 from schemas.topics import alive_wildcard, key, parse_alive, parse_key, topic
 from services.bus import BusSettings, ZenohBus, open_bus
 from services.experiment.folder import CONFIG
-from services.experiment.plan import Plan
+from services.experiment.plan import Plan, participant_id
 from services.launch.child import Child, child_env, mrc_command
 from services.ports import free_port
 from services.trial import TrialSpec, software_version
@@ -47,6 +47,10 @@ class StudySettings:
     ready_timeout: float = 60.0
     close_timeout: float = 60.0  # s for the recorder to close every trial's file
     rt_priority: int = 0  # real time: SCHED_FIFO for every service but the recorder
+    console_host: str = "127.0.0.1"  # where a participant's console listens
+    console_port: int = 8090  # the first participant's; the next ones count up from it
+    hide_condition: bool = False  # the participant's console does not name the condition
+    start_timeout: float = 3600.0  # s a participant may take to press Start
 
 
 @dataclass
@@ -66,7 +70,8 @@ class TrialResult:
 @dataclass
 class _Watch:
     alive: set[tuple[str, str]] = field(default_factory=set)
-    ends: dict[str, TrialEnd] = field(default_factory=dict)
+    ends: dict[str, TrialEnd] = field(default_factory=dict)  # run id -> how it ended
+    go: set[str] = field(default_factory=set)  # run ids whose participant pressed Start
     files: dict[str, Path] = field(default_factory=dict)  # run id -> closed trial file
     cond: threading.Condition = field(default_factory=threading.Condition)
 
@@ -81,18 +86,21 @@ class Study:
         settings: StudySettings,
         on_trial_end: Callable[[TrialEnd], None] | None = None,
         on_status: Callable[[str], None] | None = None,
+        on_notice: Callable[[str], None] | None = None,
     ) -> None:
         self.plan = plan
         self.cfg = cfg
         self.s = settings
         self.on_trial_end = on_trial_end or (lambda e: None)
         self.on_status = on_status or (lambda s: None)
+        self.on_notice = on_notice or self.on_status  # a line the experimenter must see
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.logs = settings.out_dir / "logs"
         self.config_file = settings.out_dir / CONFIG
         self._children: list[Child] = []
         self._watch = _Watch()
-        self._specs = {t.robot: t for t in plan.trials}
+        self._specs = {t.run_id: t for t in plan.trials}
+        self._consoles: dict[str, Child] = {}  # participant id -> their console
 
     # --- processes ---------------------------------------------------------------------
     def _start(self, name: str, *args: str) -> Child:
@@ -111,13 +119,7 @@ class Study:
         deadline = time.monotonic() + timeout
         with self._watch.cond:
             while not pred():
-                for c in watch:
-                    code = c.returncode
-                    if code not in (0, None):
-                        raise ExperimentError(
-                            f"{c.name} exited with {code} while waiting for "
-                            f"{what}; its log {c.log_path}:\n{c.tail()}"
-                        )
+                _check_alive(watch, what)
                 if time.monotonic() > deadline:
                     raise ExperimentError(f"timed out after {timeout:.0f} s waiting for {what}")
                 self._watch.cond.wait(0.1)
@@ -137,13 +139,20 @@ class Study:
             robot, _ = parse_key(k)
         except (DecodeError, UnknownTopicError):
             return
-        spec = self._specs.get(robot)
-        if spec is None or ev.kind not in ("goal", "timeout", "abort"):
+        spec = self._specs.get(ev.run_id)
+        if spec is None or spec.robot != robot:
+            return
+        if ev.kind == "go":
+            with self._watch.cond:
+                self._watch.go.add(ev.run_id)
+                self._watch.cond.notify_all()
+            return
+        if ev.kind not in ("goal", "timeout", "abort"):
             return
         end = TrialEnd(spec, ev.kind, ev.t, ev.detail)
         with self._watch.cond:
-            if robot not in self._watch.ends:
-                self._watch.ends[robot] = end
+            if ev.run_id not in self._watch.ends:
+                self._watch.ends[ev.run_id] = end
                 self.on_trial_end(end)
             self._watch.cond.notify_all()
 
@@ -191,7 +200,7 @@ class Study:
                 [router, rec],
             )
             return [
-                TrialResult(self._watch.ends[t.robot], self._watch.files[t.run_id])
+                TrialResult(self._watch.ends[t.run_id], self._watch.files[t.run_id])
                 for t in self.plan.trials
             ]
         finally:
@@ -255,18 +264,25 @@ class Study:
             *(["--force"] if self.s.force else []),
             "--await-runs",
         )
-        stk = self._start(f"stick-{group}", "stick", "--source", "run", *common, *mode, *rt)
-        round_children = [sim, ctl, stk]
+        person = participant_id(trials[0].operator)
+        round_children = [sim, ctl]
+        if person is None:
+            stk = self._start(f"stick-{group}", "stick", "--source", "run", *common, *mode, *rt)
+            round_children.append(stk)
+        else:
+            keep = [*keep, self._console(person)]
         try:
             self._wait(
                 f"{group}'s services",
                 lambda: (
-                    {("simulator"), ("controller"), ("stick")}
-                    <= {s for g, s in self._watch.alive if g == group}
+                    {"simulator", "controller"} <= {s for g, s in self._watch.alive if g == group}
+                    and all((r, "stick") in self._watch.alive for r in robots)
                 ),
                 self.s.ready_timeout,
                 [*keep, *round_children],
             )
+            if person is not None:
+                self._wait_for_start(bus, trials[0], j, [*keep, *round_children])
             software = software_version()
             for t in trials:
                 ev = t.start_event(0, 0.0, self.cfg, software)
@@ -274,17 +290,79 @@ class Study:
             self.on_status(f"round {j + 1}/{len(self.plan.rounds)}: running {len(trials)} trials")
             self._wait(
                 f"the trials of {group} to end",
-                lambda: all(r in self._watch.ends for r in robots),
+                lambda: all(t.run_id in self._watch.ends for t in trials),
                 self.s.round_timeout,
                 [*keep, *round_children],
             )
             for t in trials:
-                end = self._watch.ends[t.robot]
-                place = self.plan.position[t.run_id]
-                why = f"{end.kind}; round {j + 1}, position {place} in the operator's order"
+                end = self._watch.ends[t.run_id]
+                place = self.plan.position.get(t.run_id)
+                where = "a practice trial" if place is None else f"position {place}"
+                why = f"{end.kind}; round {j + 1}, {where} in the operator's order"
                 ev = t.event("end", 1, end.t, why)
                 bus.put(key("run", t.robot), encode(ev))
         finally:
             for c in reversed(round_children):
                 c.stop()
             self._children = [c for c in self._children if c not in round_children]
+
+    # --- people ------------------------------------------------------------------------
+    def _console(self, person: str) -> Child:
+        """The participant's console, started at their first trial and kept for the study:
+        the same page shows each trial's ready screen and drives each trial's robot."""
+        child = self._consoles.get(person)
+        if child is not None:
+            return child
+        port = self.s.console_port + len(self._consoles)
+        args = ["console", "--robot", person, "--host", self.s.console_host, "--port", str(port)]
+        args += ["--course", self.s.course]
+        if self.s.hide_condition:
+            args.append("--hide-condition")
+        child = self._start(f"console-{person}", *args)
+        self._consoles[person] = child
+        found: list[str] = []
+
+        def url() -> bool:
+            assert child.log_path is not None
+            text = child.log_path.read_text(encoding="utf-8", errors="replace")
+            lines = [ln for ln in text.splitlines() if "open http" in ln]
+            found[:] = [ln.split("open ", 1)[1].strip() for ln in lines]
+            return bool(found)
+
+        self._wait(f"the console of {person}", url, self.s.ready_timeout, [child])
+        self.on_notice(f"participant {person}: open {found[0]}")
+        return child
+
+    def _wait_for_start(self, bus: ZenohBus, t: TrialSpec, j: int, watch: list[Child]) -> None:
+        """Announce the trial (`ready`, again every second, for a page that opens late) until
+        the participant presses Start on the console (`go`)."""
+        label = "practice trial" if t.practice else "trial"
+        self.on_status(f"round {j + 1}/{len(self.plan.rounds)}: {t.run_id}: waiting for Start")
+        theirs = [u for u in self.plan.trials if u.operator == t.operator]
+        same = [u for u in theirs if u.practice == t.practice]
+        detail = f"{label} {same.index(t) + 1} of {len(same)}"
+        what = f"{t.operator} to press Start for {t.run_id}"
+        deadline = time.monotonic() + self.s.start_timeout
+        seq = 0
+        while time.monotonic() < deadline:
+            bus.put(key("run", t.robot), encode(t.event("ready", seq, 0.0, detail)))
+            seq += 1
+            again = time.monotonic() + 1.0
+            with self._watch.cond:
+                while t.run_id not in self._watch.go and time.monotonic() < again:
+                    _check_alive(watch, what)
+                    self._watch.cond.wait(0.1)
+                if t.run_id in self._watch.go:
+                    return
+        raise ExperimentError(f"timed out after {self.s.start_timeout:.0f} s waiting for {what}")
+
+
+def _check_alive(watch: list[Child], what: str) -> None:
+    """ExperimentError naming the first child of `watch` that failed."""
+    for c in watch:
+        code = c.returncode
+        if code not in (0, None):
+            raise ExperimentError(
+                f"{c.name} exited with {code} while waiting for {what}; its log "
+                f"{c.log_path}:\n{c.tail()}"
+            )

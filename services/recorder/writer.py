@@ -79,6 +79,7 @@ def run_metadata(run: m.RunEvent, robot: str) -> dict[str, str]:
         "software": run.software,
         "config": run.config_json,
         "start_t": repr(run.t),
+        "practice": "true" if run.practice else "false",
     }
 
 

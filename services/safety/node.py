@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pydantic import BaseModel, ConfigDict
 
 from schemas.config import Config
-from schemas.messages import RunEvent, SafetyEvent, TruthState
+from schemas.messages import RUN_ENDS, RunEvent, SafetyEvent, TruthState
 from schemas.topics import alive_wildcard, parse_alive, robot_of, topic
 from services.bus.base import Heard
 from services.runner import Node, StopFlag, TopicPublisher
@@ -131,7 +131,7 @@ class SafetyMonitor:
                 r.rules = SafetyRules(self.cfg)
                 r.stale = StaleWatch(dict(r.stale.timeouts), self._max_gap)
                 r.in_trial, r.clock = True, None  # a new run: the simulator's clock restarts
-            else:
+            elif msg.kind in RUN_ENDS:
                 r.in_trial = False  # a finished robot going quiet is not stale
 
     def _on_alive(self, key: str, up: bool) -> None:

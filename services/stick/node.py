@@ -16,7 +16,7 @@ from pydantic import BaseModel, ConfigDict
 
 from schemas.config import Config
 from schemas.course import Course, load_course
-from schemas.messages import ClockTick, RunEvent, StickInput, TruthState
+from schemas.messages import RUN_ENDS, ClockTick, RunEvent, StickInput, TruthState
 from services.lockstep_clock import LockstepError, LockstepFollower
 from services.operator.batch import Operators, operator_number
 from services.runner import Node, Rate, StopFlag, TopicPublisher
@@ -128,7 +128,7 @@ class StickService:
                     # Real time: stamp from the run's start, as the simulator does (their
                     # clocks then agree to within the start event's latency).
                     self._node.epoch = time.monotonic()
-            else:
+            elif msg.kind in RUN_ENDS:
                 r.active = False
 
     # --- sources -----------------------------------------------------------------------

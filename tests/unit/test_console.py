@@ -191,3 +191,34 @@ def test_a_token_is_required_where_one_is_set() -> None:
         assert asyncio.run(status("/ws")) == 403
         assert asyncio.run(status("/?token=wrong")) == 403
         assert asyncio.run(status("/?token=s3cret-token")) == 200
+
+
+def test_a_ready_trial_is_shown_until_it_starts_and_start_or_abort_come_from_the_driver() -> None:
+    bus = MemoryBus()
+    runs = Inbox(bus, "run", RunEvent, robot="P07")
+    svc = ConsoleService(ConsoleSettings(robot="P07", port=0, hide_condition=True), CFG)
+    with serving(svc, NodeSettings(name="stick", robot="P07", serves=("P07",)), bus):
+        wait_until(lambda: svc.url != "", 10, "the console's URL")
+        ready = run("ready", 0.0).model_copy(update={"detail": "trial 1 of 4", "practice": True})
+        bus.put(key("run", "P07"), encode(ready))
+        hello = svc.join("watcher-first")
+        assert hello["drives"] is True
+        svc.join("second")
+        frame = json.loads(svc.frame("second"))
+        assert frame["ready"]["id"] == "P07-a3"
+        assert frame["ready"]["condition"] is None  # hidden
+        assert frame["ready"]["practice"] is True
+        svc.on_page_message("second", {"type": "start"})  # a watcher cannot start it
+        assert [m.kind for m in runs.msgs] == ["ready"]
+        svc.on_page_message("watcher-first", {"type": "abort"})  # nothing is running
+        assert [m.kind for m in runs.msgs] == ["ready"]
+        svc.on_page_message("watcher-first", {"type": "start"})
+        go = runs.msgs[-1]
+        assert (go.kind, go.run_id, go.practice, go.operator) == ("go", "P07-a3", True, "P07")
+        bus.put(key("run", "P07"), encode(run("start", 0.0)))
+        assert json.loads(svc.frame("second"))["ready"] is None
+        bus.put(key("run", "P07"), encode(ready))  # announced again late: still started
+        assert json.loads(svc.frame("second"))["ready"] is None
+        svc.on_page_message("watcher-first", {"type": "abort"})
+        assert runs.msgs[-1].kind == "abort"
+        assert runs.msgs[-1].run_id == "P07-a3"

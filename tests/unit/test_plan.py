@@ -91,6 +91,10 @@ def test_parse_operators() -> None:
     assert parse_operators("1,4,7") == ["1", "4", "7"]
     assert parse_operators("07,2") == ["7", "2"]
     assert parse_operators("script:a.csv, 2") == ["script:a.csv", "2"]
+    assert parse_operators("participant:P07,participant:p-8") == [
+        "participant:P07",
+        "participant:p-8",
+    ]
 
 
 @pytest.mark.parametrize(
@@ -98,10 +102,13 @@ def test_parse_operators() -> None:
     [
         ("0", "0", "1 to 10"),
         ("11", "11", "1 to 10"),
-        ("1,x", "x", "profile 1-10 or script"),
-        ("1,11", "11", "profile 1-10 or script"),
-        ("2,script:", "script:", "profile 1-10 or script"),
-        ("4,-1", "-1", "profile 1-10 or script"),
+        ("1,x", "x", "profile 1-10, script"),
+        ("1,11", "11", "profile 1-10, script"),
+        ("2,script:", "script:", "profile 1-10, script"),
+        ("4,-1", "-1", "profile 1-10, script"),
+        ("participant:", "participant:", "participant id"),
+        ("participant:P 7", "participant:P 7", "participant id"),
+        ("participant:a/b", "participant:a/b", "participant id"),
         ("1,2,01", "1,2,01", "repeated"),
     ],
 )
@@ -116,6 +123,7 @@ def test_parse_operators_names_the_bad_part(text: str, part: str, why: str) -> N
 def test_operator_labels_are_key_safe() -> None:
     assert operator_label("3") == "op03"
     assert operator_label("script:runs/my drive.v2.csv") == "script-my_drive_v2"
+    assert operator_label("participant:P07") == "P07"
     for op in ("10", "script:/tmp/a b/c*d.json", "script:x/"):
         key("run", f"{operator_label(op)}-a1-s1")  # raises if not a valid chunk
 
@@ -185,3 +193,29 @@ def test_side_by_side_regroups_the_same_trials_in_order_of_position(n: int) -> N
 def test_side_by_side_refuses_empty_rounds() -> None:
     with pytest.raises(ConfigError, match="--side-by-side"):
         make_plan(["1"], ["a1"], "short", SHORT_COURSE, 1, load_config(None), side_by_side=0)
+
+
+def test_a_participant_takes_the_order_of_their_number_one_trial_at_a_time() -> None:
+    """P07 takes Williams row 7 (index 6 mod 4 = 2) whatever their place in the list, drives
+    every trial on a robot of their id, one per round after the synthetic operators', and
+    their practice trials come first, marked, in their order of conditions."""
+    cfg = load_config(None)
+    conds = parse_conditions("a1,a2,a3,a4")
+    ops = parse_operators("1,participant:P07,2")
+    plan = make_plan(ops, conds, "short", SHORT_COURSE, 3, cfg, side_by_side=2, practice=2)
+    orders = williams_orders(4)
+    people = [r for r in plan.rounds if any(t.operator == "participant:P07" for t in r)]
+    assert all(len(r) == 1 for r in people)
+    synthetic = [t for r in plan.rounds for t in r if not t.operator.startswith("participant")]
+    assert len(synthetic) == 8
+    assert plan.rounds[-len(people) :] == people  # after the synthetic rounds
+    trials = [r[0] for r in people]
+    assert [t.practice for t in trials] == [True, True, False, False, False, False]
+    assert {t.robot for t in trials} == {"P07"}
+    row = [conds[c] for c in orders[(7 - 1) % 4]]
+    assert [t.condition for t in trials[2:]] == row
+    assert [t.condition for t in trials[:2]] == row[:2]
+    assert [t.run_id for t in trials[:2]] == [f"P07-practice{k}-{row[k - 1]}-s3" for k in (1, 2)]
+    assert [plan.position[t.run_id] for t in trials[2:]] == [1, 2, 3, 4]
+    with pytest.raises(ConfigError, match="practice"):
+        make_plan(ops, conds, "short", SHORT_COURSE, 3, cfg, practice=-1)

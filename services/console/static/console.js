@@ -16,7 +16,7 @@ const app = {
   ws: null, open: false, hello: null, course: null, geom: null, state: null,
   trail: [], runId: null, held: new Set(), keyStick: [0, 0], stopLatch: false,
   lastTick: performance.now(), frames: 0, fps: 0, fpsAt: performance.now(),
-  sent: 0, lastSent: null, padName: null, lastEventN: 0,
+  sent: 0, lastSent: null, padName: null, lastEventN: 0, startSent: null, padStartHeld: false,
 };
 window.mrcConsole = app; // for tests and `mrc bench console`
 
@@ -61,7 +61,20 @@ const KEYMAP = {
   KeyQ: [1, 0], KeyZ: [-1, 0], KeyE: [0, 1], KeyC: [0, -1],
 };
 
+function pressStart() {
+  const st = app.state;
+  if (st && st.ready && st.drives && send({ type: "start" })) app.startSent = st.ready.id;
+}
+function pressAbort() {
+  const run = app.state ? app.state.run : null;
+  if (run && run.state === "running") send({ type: "abort" });
+}
+$("start-btn").addEventListener("click", pressStart);
+$("abort-btn").addEventListener("click", pressAbort);
+
 window.addEventListener("keydown", (ev) => {
+  if (ev.code === "Enter" || ev.code === "NumpadEnter") { pressStart(); ev.preventDefault(); return; }
+  if (ev.code === "Escape") { pressAbort(); ev.preventDefault(); return; }
   if (ev.code === "Space") {
     app.held.clear(); app.keyStick = [0, 0]; app.stopLatch = true;
     send({ type: "release" }); ev.preventDefault(); return;
@@ -102,6 +115,7 @@ function readPad() {
     const b = p.buttons || [];
     const pressed = (i) => !!(b[i] && (b[i].pressed || b[i].value > 0.5));
     return {
+      start: pressed(0),
       id: p.id || "gamepad",
       left: deadZone(-(ax[1] || 0)),   // stick up is -1 in the standard mapping
       right: deadZone(-(ax[3] || 0)),
@@ -133,6 +147,8 @@ function inputTick() {
   let deadman = app.held.size > 0 && !app.stopLatch;
   const pad = readPad();
   app.padName = pad ? pad.id : null;
+  if (pad && pad.start && !app.padStartHeld) pressStart(); // the A button, on its press
+  app.padStartHeld = !!(pad && pad.start);
   if (pad && (pad.deadman || pad.left !== 0 || pad.right !== 0) && app.held.size === 0) {
     left = pad.left; right = pad.right; deadman = pad.deadman;
   }
@@ -245,7 +261,8 @@ function updatePanel(st) {
   else { role.textContent = "watching"; role.className = "role"; }
   $("course").textContent = app.course ? app.course.name : "–";
   $("condition").textContent = run && run.condition ? run.condition : (st && st.reference && st.reference.condition) || "–";
-  $("run-state").textContent = run ? `${run.operator} · ${run.state}` : tr ? "free driving" : "waiting for the robot";
+  const who = run ? run.operator.replace("participant:", "") + (run.practice ? " · practice" : "") : "";
+  $("run-state").textContent = run ? `${who} · ${run.state}` : tr ? "free driving" : "waiting for the robot";
   // No run event (a bare `mrc up`): the simulator's own clock.
   $("elapsed").textContent = run ? fmt(run.elapsed, 1, " s") : tr ? fmt(tr.t, 1, " s") : "–";
   $("control-time").textContent = run && run.control_time !== null ? fmt(run.control_time, 2, " s") : "–";
@@ -258,6 +275,9 @@ function updatePanel(st) {
     setBar("tilt-bar", Math.abs(tr.tilt) / g.topple_angle, tr.toppled);
     $("object").textContent = tr.toppled ? "TOPPLED" : tr.sliding ? "sliding" : "at rest on the plate";
     $("clearance").textContent = fmt(tr.clearance * 100, 1, " cm");
+  } else {
+    for (const id of ["speed", "accel", "tilt", "object", "clearance"]) $(id).textContent = "–";
+    setBar("accel-bar", 0, false); setBar("tilt-bar", 0, false);
   }
   const sticks = app.lastSent || { left: 0, right: 0, deadman: false };
   $("stick-left").style.top = `${37 - sticks.left * 37}px`;
@@ -275,6 +295,21 @@ function updatePanel(st) {
       return li;
     }));
   }
+  // A person's next trial: the ready screen until its run starts.
+  const ready = st ? st.ready : null;
+  const overlay = $("ready");
+  overlay.classList.toggle("hidden", !ready);
+  if (ready) {
+    const cond = ready.condition ? ` · condition ${ready.condition}` : "";
+    $("ready-title").textContent = ready.practice ? "Practice trial" : "Next trial";
+    $("ready-detail").textContent = `${ready.operator.replace("participant:", "")} · ${ready.detail}${cond} · ${ready.course}`;
+    const mine = st.drives;
+    $("start-btn").disabled = !mine || app.startSent === ready.id;
+    $("ready-hint").textContent = mine
+      ? "or press Enter, or the pad's A button; then drive to the green line"
+      : "the page that drives starts the trial";
+  }
+  $("abort-btn").classList.toggle("hidden", !(run && run.state === "running" && st.drives));
   const banner = $("banner");
   let text = "", cls = "banner";
   if (!app.open) text = "link to the console lost: reconnecting…";
