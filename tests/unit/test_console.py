@@ -222,3 +222,25 @@ def test_a_ready_trial_is_shown_until_it_starts_and_start_or_abort_come_from_the
         svc.on_page_message("watcher-first", {"type": "abort"})
         assert runs.msgs[-1].kind == "abort"
         assert runs.msgs[-1].run_id == "P07-a3"
+
+
+def test_two_robots_two_consoles_each_drives_its_own() -> None:
+    bus = MemoryBus()
+    a_sticks = Inbox(bus, "stick", StickInput, robot="ra")
+    b_sticks = Inbox(bus, "stick", StickInput, robot="rb")
+    a = ConsoleService(ConsoleSettings(robot="ra", port=0), CFG)
+    b = ConsoleService(ConsoleSettings(robot="rb", port=0), CFG)
+    with (
+        serving(a, NodeSettings(name="stick", robot="ra", serves=("ra",)), bus),
+        serving(b, NodeSettings(name="stick", robot="rb", serves=("rb",)), bus),
+    ):
+        wait_until(lambda: a.url != "" and b.url != "", 10, "both consoles")
+        assert a.url != b.url
+        a.join("pa")
+        b.join("pb")
+        a.on_page_message("pa", {"type": "sticks", "left": 0.3, "right": 0.3, "deadman": True})
+        b.on_page_message("pb", {"type": "sticks", "left": -0.4, "right": 0.4, "deadman": True})
+        wait_until(lambda: any(m.deadman for m in a_sticks.msgs), 5, "ra driven")
+        wait_until(lambda: any(m.deadman for m in b_sticks.msgs), 5, "rb driven")
+    assert {(m.left, m.right) for m in a_sticks.msgs if m.deadman} == {(0.3, 0.3)}
+    assert {(m.left, m.right) for m in b_sticks.msgs if m.deadman} == {(-0.4, 0.4)}

@@ -108,6 +108,7 @@ def test_round_trip_every_field(tmp_path: Path) -> None:
         "software": "mrc 0.1.0",
         "config": CONFIG_JSON,
         "start_t": "0.25",
+        "practice": "false",
     }
     assert Config.model_validate_json(run_md["config"]) == Config()
     (att,) = atts
