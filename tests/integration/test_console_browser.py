@@ -156,6 +156,15 @@ window.__pad = {id: "test pad (STANDARD GAMEPAD)", index: 0, connected: true,
 navigator.getGamepads = () => [window.__pad];
 window.dispatchEvent(new Event("gamepadconnected"));
 """
+HIDE = """
+Object.defineProperty(document, "hidden", {value: true, configurable: true});
+Object.defineProperty(document, "visibilityState", {value: "hidden", configurable: true});
+document.dispatchEvent(new Event("visibilitychange"));
+"""
+SHOW = """
+delete document.hidden; delete document.visibilityState;
+document.dispatchEvent(new Event("visibilitychange"));
+"""
 UNPLUG = """
 window.__pad = null;
 navigator.getGamepads = () => [null];
@@ -190,6 +199,17 @@ def test_a_person_drives_from_the_browser(system: System, tmp_path: Path) -> Non
         print(f"\nArrowUp -> stick {pressed * 1e3:.0f} ms; release -> zero {let_go * 1e3:.0f} ms")
         assert pressed < PRESS
         assert let_go < RELEASE
+
+        # A tab that goes to the background lets go, key held or not.
+        t_hide = time.monotonic()
+        ActionChains(d).key_down(Keys.ARROW_UP).perform()
+        s.wait(t_hide, forward, "both sticks forward before the tab hides")
+        t_hidden = time.monotonic()
+        d.execute_script(HIDE)
+        hidden = s.wait(t_hidden, released, "zero after the tab went to the background")
+        assert hidden < RELEASE
+        ActionChains(d).key_up(Keys.ARROW_UP).perform()
+        d.execute_script(SHOW)
 
         # Gamepad through the Gamepad API, then unplugged.
         t2 = time.monotonic()
