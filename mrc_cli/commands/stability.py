@@ -47,7 +47,12 @@ def _print(r: StabilityReport) -> None:
     _, c2, c1, c0 = r.coefficients
     out.print(f"Eq. (13): s³ + {c2:.6g} s² + {c1:.6g} s + {c0:.6g}")
     roots = ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" for z in r.roots)
-    out.print(f"roots: {roots}  ({'stable' if r.stable else 'NOT stable'})")
+    out.print(f"roots: {roots}  ({r.verdict})")
+    seeing = [f"{psi:g}°" for psi, seen in zip(r.psi_deg, r.in_range, strict=True) if seen]
+    out.print(
+        "sensors that see the walls at this D and v0: "
+        + (", ".join(seeing) if seeing else "none (the roots are those of C_φ alone)")
+    )
     out.print(f"Eq. (14): {'holds' if r.eq14 else 'fails'}")
     table = Table("ψ_i (deg)", "a_i (m)", "sees wall", "Eq. (15)")
     for psi, a, seen, ok in zip(r.psi_deg, r.a, r.in_range, r.eq15, strict=True):
@@ -56,6 +61,6 @@ def _print(r: StabilityReport) -> None:
     if not all(r.in_range):
         out.print(
             "note: a sensor that does not see the wall contributes nothing on the centreline;"
-            " Eq. (13) linearises as if it did"
+            " Eq. (13) above takes only those that do"
         )
     out.print(f"C_φ = {r.c_phi:g} N m s/rad; Eq. (15) needs C_φ > {r.min_c_phi:.4g}")

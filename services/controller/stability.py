@@ -32,8 +32,16 @@ class StabilityReport:
 
     @property
     def stable(self) -> bool:
-        """All roots in the open left half plane."""
-        return all(r.real < 0.0 for r in self.roots)
+        """All roots in the open left half plane (and some sensor sees the walls)."""
+        return any(self.in_range) and all(r.real < 0.0 for r in self.roots)
+
+    @property
+    def verdict(self) -> str:
+        """'stable', 'NOT stable', or 'neutral' when no sensor sees the walls: the heading
+        then has no restoring term at all (roots 0, 0, −C_φ/I)."""
+        if not any(self.in_range):
+            return "neutral: no sensor sees the walls"
+        return "stable" if self.stable else "NOT stable"
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -49,6 +57,7 @@ class StabilityReport:
             "coefficients": list(self.coefficients),
             "roots": [[r.real, r.imag] for r in self.roots],
             "stable": self.stable,
+            "verdict": self.verdict,
             "eq14": self.eq14,
             "eq15": list(self.eq15),
             "min_c_phi": self.min_c_phi,
@@ -81,8 +90,11 @@ def analyse(cfg: Config, half_width: float, speed: float) -> StabilityReport:
     b = half_width * np.sin(psi) / np.cos(psi) ** 2
     c = 1.0 / np.cos(psi)
     p = (1.0 / n) * a ** (-(n + 1.0) / n)
-    sum_b = float(np.sum(alpha * p * b))
-    sum_c = float(np.sum(alpha * p * c))
+    # Only the sensors that see the walls at this operating point act in the linearisation:
+    # one beyond its range reads nothing, so its term is zero, not Eq. (8)'s slope.
+    seen = a <= cfg.sensors.range_max
+    sum_b = float(np.sum(np.where(seen, alpha * p * b, 0.0)))
+    sum_c = float(np.sum(np.where(seen, alpha * p * c, 0.0)))
     coefficients = (1.0, c_phi / inertia, 2.0 * sum_b / inertia, 2.0 * speed * sum_c / inertia)
     roots = tuple(complex(r) for r in np.roots(coefficients))
     eq14 = c_phi / inertia * sum_b - speed * sum_c > 0.0
@@ -99,7 +111,7 @@ def analyse(cfg: Config, half_width: float, speed: float) -> StabilityReport:
         b=tuple(float(x) for x in b),
         c=tuple(float(x) for x in c),
         p=tuple(float(x) for x in p),
-        in_range=tuple(bool(x) for x in a <= cfg.sensors.range_max),
+        in_range=tuple(bool(x) for x in seen),
         coefficients=coefficients,
         roots=roots,
         eq14=bool(eq14),

@@ -24,7 +24,11 @@ def test_json_defaults() -> None:
     assert data["half_width"] == 0.35
     assert len(data["roots"]) == 3
     assert all(len(z) == 2 for z in data["roots"])
-    assert data["eq14"] is True
+    # On the default corridor's centreline no sensor sees the walls: neutral, not stable.
+    assert data["in_range"] == [False, False]
+    assert data["stable"] is False
+    assert data["verdict"].startswith("neutral")
+    assert data["eq14"] is False
     assert data["eq15"] == [True, True]
     assert data["min_c_phi"] > 0
 
