@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -67,6 +68,36 @@ def _at(t: npt.NDArray[np.float64], values: npt.NDArray[np.float64], when: float
     return float(np.interp(when, t, values))
 
 
+ACCEL_SPAN = 4.0  # the acceleration panel spans ± this many v̇max, as the paper's Fig. 7-9
+
+
+def accel_panel(
+    ax: Any, t: npt.NDArray[np.float64], a: npt.NDArray[np.float64], vmax: float
+) -> int:
+    """Panel (b): acceleration with the ±v̇max lines, scaled to ±ACCEL_SPAN·v̇max. Samples
+    beyond (a wall impact: a one-step spike of hundreds of m/s²) are drawn at the edge and
+    marked with their value, instead of flattening every other sample to a line. Returns
+    how many samples were clipped."""
+    span = ACCEL_SPAN * vmax
+    clipped = np.clip(a, -span, span)
+    out = np.abs(a) > span
+    ax.plot(t, clipped, lw=0.8)
+    for sign in (1.0, -1.0):
+        ax.axhline(sign * vmax, color="k", ls="--", lw=0.8)
+    if out.any():
+        ax.plot(t[out], clipped[out], ls="none", marker="v", color="red", ms=6,
+                label=f"beyond ±{span:.1f} m/s² (clipped)")  # fmt: skip
+        worst = int(np.argmax(np.abs(np.where(out, a, 0.0))))
+        ax.annotate(f"{a[worst]:.0f} m/s²", (t[worst], clipped[worst]), fontsize=8,
+                    color="red", xytext=(4, -12 if a[worst] < 0 else 4),
+                    textcoords="offset points")  # fmt: skip
+        ax.legend(fontsize=8, loc="upper right")
+    ax.set_ylim(-1.08 * span, 1.08 * span)
+    ax.set(xlabel="Time [s]", ylabel="Acceleration [m/s²]",
+           title=f"(b) acceleration, ±v̇max = {vmax:.2f} m/s²")  # fmt: skip
+    return int(np.count_nonzero(out))
+
+
 def trial_figure(trial: Trial, occurrences: Sequence[Occurrence], cfg: Config, path: Path) -> Path:
     """Fig. 7-9 panels: (a) u_l, u_r; (b) acceleration with ±v̇max; (c) φ; (d) the path."""
     if not trial.truth:
@@ -86,11 +117,7 @@ def trial_figure(trial: Trial, occurrences: Sequence[Occurrence], cfg: Config, p
     tt = column(trial.truth, "t") - start
     x, y = column(trial.truth, "x"), column(trial.truth, "y")
     vmax = cfg.accel_limit
-    ax_a.plot(tt, column(trial.truth, "accel"), lw=0.8)
-    for sign in (1.0, -1.0):
-        ax_a.axhline(sign * vmax, color="k", ls="--", lw=0.8)
-    ax_a.set(xlabel="Time [s]", ylabel="Acceleration [m/s²]",
-             title=f"(b) acceleration, ±v̇max = {vmax:.2f} m/s²")  # fmt: skip
+    accel_panel(ax_a, tt, column(trial.truth, "accel"), vmax)
     ax_phi.plot(tt, np.degrees(column(trial.truth, "phi")))
     ax_phi.set(xlabel="Time [s]", ylabel="φ [deg]", title="(c) orientation")
 
