@@ -34,6 +34,9 @@ class RobotParams(_Section):
     body_radius: Pos = 0.11  # R, m: body circle radius, sensors sit on it
     half_track: Pos = 0.17  # L, m: half the distance between the wheels
     wheel_radius: Pos = 0.029  # R_w, m
+    # m: the tyre's width. The wheels sit at ±L, outside the body circle; the report measures
+    # how close each comes to a wall (the plant's contact is still the body circle).
+    wheel_width: Pos = 0.02
 
 
 class ReferenceParams(_Section):

@@ -22,7 +22,11 @@ class TrialMetrics:
     collision / tumble (the object toppled) / slip / tumble_onset (|a| > g cot δ at least
     once); control_time: run start to the goal crossing (s), None when it did not finish;
     min_clearance (m); peak_accel_ratio: max |a| / g cot δ; stick_reversals: sign changes
-    of the forward command across ±0.2; duration: run start to the last truth message (s).
+    of the forward command across ±0.2; duration: run start to the last truth message (s);
+    peak_horizontal_accel_ratio: max of the combined horizontal acceleration
+    sqrt(a² + (v ω)²) over g cot δ (the controller limits only a, Section 3.3);
+    wheel_clearance_left / _right: the closest each wheel's outline came to a wall (m, 0 =
+    touching or through; services.analysis.footprint).
     """
 
     collision: bool
@@ -38,6 +42,9 @@ class TrialMetrics:
     stick_reversals: int
     duration: float
     occurrences: tuple[Occurrence, ...]
+    peak_horizontal_accel_ratio: float = 0.0
+    wheel_clearance_left: float | None = None
+    wheel_clearance_right: float | None = None
 
 
 def safety_occurrences(trial: Trial, cfg: Config | None = None) -> list[Occurrence]:
@@ -90,4 +97,22 @@ def trial_metrics(trial: Trial, cfg: Config | None = None) -> TrialMetrics:
         stick_reversals=stick_reversals(np.where(held, left, 0.0), np.where(held, right, 0.0)),
         duration=trial.truth[-1].t - start,
         occurrences=tuple(occurrences),
+        peak_horizontal_accel_ratio=float(
+            np.max(np.hypot(column(trial.truth, "accel"), column(trial.truth, "lat_accel")))
+        )
+        / cfg.object.tip_accel,
+        **_wheel_clearances(trial, cfg),
     )
+
+
+def _wheel_clearances(trial: Trial, cfg: Config) -> dict[str, float | None]:
+    """The least distance of each wheel to a wall over the run (from its start)."""
+    from services.analysis.footprint import least_wheel_clearances
+
+    truth = [m for m in trial.truth if m.t >= trial.start_t] or list(trial.truth)
+    r = cfg.robot
+    left, right = least_wheel_clearances(
+        column(truth, "x"), column(truth, "y"), column(truth, "phi"), trial.course.segments,
+        r.half_track, r.wheel_radius, r.wheel_width,
+    )  # fmt: skip
+    return {"wheel_clearance_left": left, "wheel_clearance_right": right}

@@ -35,6 +35,7 @@ RECORD_FIELDS = (
     "file", "run_id", "operator", "condition", "collision", "tumble", "slip", "tumble_onset",
     "collisions", "finished", "control_time", "min_clearance", "peak_accel_ratio",
     "stick_reversals", "duration", "undecodable", "kind", "practice",
+    "peak_horizontal_accel_ratio", "wheel_clearance_left", "wheel_clearance_right",
 )  # fmt: skip
 PERSON = "participant:"  # the operator of a person's trial: participant:ID
 KINDS = ("all", "people", "synthetic")

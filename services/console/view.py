@@ -19,7 +19,6 @@ from services.stick.source import StickSample
 
 Json = dict[str, Any]
 
-WHEEL_WIDTH = 0.02  # m, drawn only: the wheels' outline on the page
 LOST_AFTER = 0.5  # s without truth (simulator) or reference (controller) during a run
 EVENTS_KEPT = 12  # the newest safety events a snapshot carries
 WATCHED = ("simulator", "controller")  # services whose loss the page announces
@@ -45,7 +44,7 @@ def robot_json(cfg: Config) -> Json:
         "body_radius": cfg.robot.body_radius,
         "half_track": cfg.robot.half_track,
         "wheel_radius": cfg.robot.wheel_radius,
-        "wheel_width": WHEEL_WIDTH,
+        "wheel_width": cfg.robot.wheel_width,
         "sensor_radius": cfg.robot.body_radius,  # Table 1: the sensors sit at R
         "range_max": cfg.sensors.range_max,
         "tip_accel": cfg.object.tip_accel,  # g cot δ

@@ -13,7 +13,6 @@ from schemas.config import Config, ReferenceParams, SensorParams
 from schemas.errors import ConfigError
 from services.controller.stability import analyse
 
-
 LONG_RANGE = SensorParams(range_max=10.0)
 
 
