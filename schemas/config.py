@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -34,9 +34,17 @@ class RobotParams(_Section):
     body_radius: Pos = 0.11  # R, m: body circle radius, sensors sit on it
     half_track: Pos = 0.17  # L, m: half the distance between the wheels
     wheel_radius: Pos = 0.029  # R_w, m
-    # m: the tyre's width. The wheels sit at ±L, outside the body circle; the report measures
-    # how close each comes to a wall (the plant's contact is still the body circle).
+    # m: the tyre's width. The wheels sit at ±L, 6 cm outside the body circle.
     wheel_width: Pos = 0.02
+    # What can touch a wall: the body circle alone (the paper's R), or also a circle round
+    # each tyre (radius hypot(R_w, width/2) = 3.07 cm at ±L): contact, clearance, impacts,
+    # the safety monitor and the report all use it; the IR sensors stay at R.
+    footprint: Literal["body", "body+wheels"] = "body+wheels"
+
+    @property
+    def wheel_circle(self) -> float:
+        """m: radius of the circle that holds a tyre seen from above (2 R_w by its width)."""
+        return math.hypot(self.wheel_radius, self.wheel_width / 2.0)
 
 
 class ReferenceParams(_Section):
@@ -75,6 +83,10 @@ class ObjectParams(_Section):
     mass: Pos = 0.4  # kg
     mu_static: Pos = 0.6  # μs: μs g = 5.9 m/s² > g cot δ = 2.63, so tipping binds first
     mu_kinetic: Pos = 0.5  # μk while sliding
+    # The object feels the whole horizontal acceleration at the plate's centre, (v̇, v ω):
+    # the paper's controller limits only v̇ (its Section 3.3 assumption), the world does not.
+    # False: the fore-aft acceleration alone, as the paper's analysis assumes.
+    planar: bool = True
 
     @model_validator(mode="after")
     def _friction(self) -> ObjectParams:

@@ -126,10 +126,12 @@ class TruthState(Message):
 
     x, y (m), phi (rad), v (m/s), omega (rad/s); accel: longitudinal acceleration (m/s²);
     lat_accel: lateral acceleration (m/s²); tilt: object tilt θ (rad, signed, + = backwards);
-    slide: object displacement on the plate (m); toppled: object has fallen; contact: the body
-    touches a wall or obstacle; clearance: distance from the body circle to the nearest wall
-    (m, <= 0 in contact). `peak_accel` (m/s², max |accel|) and `min_clearance` (m) cover every
-    physics step since the previous truth message, so nothing between messages is missed.
+    slide: object displacement on the plate (m); toppled: object has fallen; contact: the
+    robot's outline (body, or a wheel with footprint body+wheels) touches a wall or obstacle;
+    clearance: distance from that outline to the nearest wall (m, <= 0 in contact).
+    `peak_accel` (m/s², max of the acceleration the object feels: sqrt(accel² + lat_accel²),
+    or |accel| with object.planar off) and `min_clearance` (m) cover every physics step since
+    the previous truth message, so nothing between messages is missed.
     """
 
     x: Finite

@@ -17,6 +17,18 @@ Sliding: the object sticks while |a| <= μs g; beyond, it slides relative to the
 s̈ = −a − μk g·sign(ṡ) (at onset sign(ṡ) = −sign(a): s̈ = −(a − sign(a) μk g)) until ṡ returns
 to 0 with |a| <= μs g. Tipping and sliding are treated independently (the paper's Eq. 16-18);
 with the defaults (μs g = 5.9 > g cot δ = 2.63 m/s²) tipping binds first.
+
+In the plane: the object stands at the plate's centre, above the axle's midpoint, so the
+plate's horizontal acceleration there is a_h = (v̇, v ω) in the robot frame (forward, left;
+v ω is the centripetal part, and a turn adds no tangential term at the centre). A base that
+tips the same in every direction starts to tip when |a_h| > g cot δ, about the edge point
+opposite a_h: the tilt axis e is fixed at onset (e = ±a_h/|a_h|, signed so that e points
+forwards, or left when a_h is purely sideways), and while it tips the 1-D equation above
+holds with a = a_h·e, the component along e (the component across e would roll the base on
+its rim, which is left out). It lands flat, and e is free again, when θ returns to 0. `tilt`
+keeps its sign along e. Sliding is the same vector equation: s̈ = −a_h − μk g ṡ/|ṡ| while
+sliding, starting when |a_h| > μs g along −a_h. Without a sideways acceleration all of this
+is the 1-D model, number for number.
 """
 
 from __future__ import annotations
@@ -79,6 +91,12 @@ class ObjectState:
     toppled: BoolArray
     sliding: BoolArray
     slipped: BoolArray
+    # The tilt axis e (unit, robot frame; (1, 0) until a sideways acceleration tips it) and
+    # the sideways slide (m, + = left) and its rate (m/s).
+    axis_x: FloatArray | None = None
+    axis_y: FloatArray | None = None
+    slide_y: FloatArray | None = None
+    slide_rate_y: FloatArray | None = None
 
     @classmethod
     def rest(cls, batch: int) -> ObjectState:
@@ -86,6 +104,16 @@ class ObjectState:
         z = np.zeros(batch)
         f = np.zeros(batch, dtype=np.bool_)
         return cls(z, z.copy(), z.copy(), z.copy(), f, f.copy(), f.copy())
+
+    def planar(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """axis_x, axis_y, slide_y, slide_rate_y, their defaults filled in."""
+        z = np.zeros(self.tilt.shape)
+        return (
+            np.ones(self.tilt.shape) if self.axis_x is None else self.axis_x,
+            z if self.axis_y is None else self.axis_y,
+            z if self.slide_y is None else self.slide_y,
+            z if self.slide_rate_y is None else self.slide_rate_y,
+        )
 
 
 def tilt_accel(
@@ -98,16 +126,36 @@ def tilt_accel(
 
 
 def object_step(
-    p: ObjectParams, state: ObjectState, accel: npt.ArrayLike, dt: float
+    p: ObjectParams,
+    state: ObjectState,
+    accel: npt.ArrayLike,
+    dt: float,
+    lat_accel: npt.ArrayLike | None = None,
 ) -> ObjectState:
-    """Advance B objects by dt (s) under the plate's forward acceleration `accel` (B,) m/s².
+    """Advance B objects by dt (s) under the plate's forward acceleration `accel` (B,) and
+    sideways acceleration `lat_accel` (B,, + = left; None = none) m/s².
 
-    Semi-implicit Euler. A non-finite accel is taken as zero.
+    Semi-implicit Euler. A non-finite acceleration is taken as zero.
     """
     a = np.asarray(accel, dtype=np.float64).reshape(state.tilt.shape)
-    if _quiet(p, state, a):
-        return state
+    if lat_accel is None:
+        lat = None
+    else:
+        lat = np.asarray(lat_accel, dtype=np.float64).reshape(state.tilt.shape)
+        if not _count(lat) and state.axis_y is None and state.slide_rate_y is None:
+            lat = None  # nothing sideways, now or before: the 1-D model exactly
+    if lat is None:
+        if _quiet(p, state, a):
+            return state
+        return _step_1d(p, state, np.where(np.isfinite(a), a, 0.0), dt)
     a = np.where(np.isfinite(a), a, 0.0)
+    lat = np.where(np.isfinite(lat), lat, 0.0)
+    if _quiet(p, state, np.hypot(a, lat)) and not _count(state.planar()[3]):
+        return state
+    return _step_2d(p, state, a, lat, dt)
+
+
+def _step_1d(p: ObjectParams, state: ObjectState, a: FloatArray, dt: float) -> ObjectState:
     toppled = state.toppled
 
     # Tipping.
@@ -142,6 +190,63 @@ def object_step(
         toppled=toppled | falls,
         sliding=sliding,
         slipped=state.slipped | sliding | over,
+    )
+
+
+def _step_2d(
+    p: ObjectParams, state: ObjectState, a: FloatArray, lat: FloatArray, dt: float
+) -> ObjectState:
+    """The planar model (see the module's doc)."""
+    ex, ey, sy, sdy = state.planar()
+    toppled = state.toppled
+    mag = np.hypot(a, lat)
+
+    # Tipping along the axis e, chosen at onset.
+    th, om = state.tilt, state.tilt_rate
+    flat = (th == 0.0) & (om == 0.0)
+    starts = flat & ~toppled & (mag > p.tip_accel)
+    safe = np.where(mag > 0.0, mag, 1.0)
+    ux, uy = a / safe, lat / safe
+    flip = (ux < 0.0) | ((ux == 0.0) & (uy < 0.0))  # e points forwards (or left)
+    ex = np.where(starts, np.where(flip, -ux, ux), ex)
+    ey = np.where(starts, np.where(flip, -uy, uy), ey)
+    along = a * ex + lat * ey
+    tipping = ~toppled & (~flat | starts)
+    side = np.where(th != 0.0, np.sign(th), np.where(om != 0.0, np.sign(om), np.sign(along)))
+    om1 = om + dt * tilt_accel(p, th, along, side)
+    th1 = th + dt * om1
+    landed = tipping & (side * th1 <= 0.0)
+    falls = tipping & ~landed & (np.abs(th1) >= p.topple_tilt)
+    th1 = np.where(landed, 0.0, np.where(falls, side * p.topple_tilt, th1))
+    om1 = np.where(landed | falls, 0.0, om1)
+    tilt = np.where(tipping, th1, th)
+    tilt_rate = np.where(tipping, om1, om)
+
+    # Sliding, in the plane.
+    over = mag > p.slip_accel
+    sliding = state.sliding | over
+    sx, sdx = state.slide, state.slide_rate
+    speed = np.hypot(sdx, sdy)
+    moving = speed > 0.0
+    dx = np.where(moving, sdx / np.where(moving, speed, 1.0), -ux)
+    dy = np.where(moving, sdy / np.where(moving, speed, 1.0), -uy)
+    sdx1 = sdx + dt * (-a - p.mu_kinetic * p.g * dx)
+    sdy1 = sdy + dt * (-lat - p.mu_kinetic * p.g * dy)
+    sticks = sliding & ~over & (sdx1 * dx + sdy1 * dy <= 0.0)
+    keep = sliding & ~sticks
+    sdx1, sdy1 = np.where(keep, sdx1, 0.0), np.where(keep, sdy1, 0.0)
+    return ObjectState(
+        tilt=tilt,
+        tilt_rate=tilt_rate,
+        slide=sx + dt * sdx1,
+        slide_rate=sdx1,
+        toppled=toppled | falls,
+        sliding=keep,
+        slipped=state.slipped | keep | over,
+        axis_x=ex,
+        axis_y=ey,
+        slide_y=sy + dt * sdy1,
+        slide_rate_y=sdy1,
     )
 
 

@@ -80,7 +80,9 @@ class SimulatorBatch:
         self.walls = Walls.from_course(course)
         self.radius = cfg.robot.body_radius
         self.dt = cfg.plant.dt
-        self.state = PlantState.at([course.start] * self.b, self.walls, self.radius)
+        self.state = PlantState.at(
+            [course.start] * self.b, self.walls, self.radius, params=self.plant
+        )
         self.obj = ObjectState.rest(self.b)
         self.rngs = [np.random.default_rng(list(s)) for s in seeds]
         self.ir_hold: SampleHold[FloatArray] = SampleHold(cfg.sensors.period)
@@ -90,7 +92,7 @@ class SimulatorBatch:
         self._reset_aggregates()
 
     def _reset_aggregates(self) -> None:
-        self._peak = np.abs(self.state.accel)
+        self._peak = self._felt()
         self._min_clear = self.state.clearance.copy()
         self._sliding = self.obj.sliding.copy()
         self._contact = self.state.contact.copy()
@@ -102,12 +104,25 @@ class SimulatorBatch:
         br = np.asarray(brake, dtype=np.bool_).reshape(self.b)
         for _ in range(steps):
             self.state = plant_step(self.plant, self.state, tq, br, self.walls, self.dt)
-            self.obj = object_step(self.obj_params, self.obj, self.state.accel, self.dt)
-            np.maximum(self._peak, np.abs(self.state.accel), out=self._peak)
+            self.obj = object_step(
+                self.obj_params, self.obj, self.state.accel, self.dt, self._lat()
+            )
+            np.maximum(self._peak, self._felt(), out=self._peak)
             np.minimum(self._min_clear, self.state.clearance, out=self._min_clear)
             self._sliding |= self.obj.sliding
             self._contact |= self.state.contact
         self.steps += steps
+
+    def _felt(self) -> FloatArray:
+        """|the acceleration the object feels|: the peak the truth reports and the safety
+        monitor's tumble onset is judged on."""
+        if self.cfg.object.planar:
+            return np.hypot(self.state.accel, self.state.lat_accel)
+        return np.abs(self.state.accel)
+
+    def _lat(self) -> FloatArray | None:
+        """The sideways acceleration the object feels (None: the paper's fore-aft only)."""
+        return self.state.lat_accel if self.cfg.object.planar else None
 
     @property
     def t(self) -> float:

@@ -38,6 +38,8 @@ class PlantParams:
     half_track: float  # L, m
     wheel_radius: float  # R_w, m
     body_radius: float  # R, m
+    # m: radius of the circle round each wheel's tyre (centre at ±L), 0 = the body alone
+    wheel_circle: float
     torque_limit: float  # N m per wheel, at the wheel
     brake_torque: float  # N m per wheel, the driver's watchdog brake
     counts_per_rad: float  # encoder counts per rad of wheel rotation
@@ -52,6 +54,7 @@ class PlantParams:
             half_track=cfg.robot.half_track,
             wheel_radius=cfg.robot.wheel_radius,
             body_radius=cfg.robot.body_radius,
+            wheel_circle=cfg.robot.wheel_circle if cfg.robot.footprint == "body+wheels" else 0.0,
             torque_limit=cfg.plant.motor_torque_limit,
             brake_torque=cfg.plant.brake_torque,
             counts_per_rad=cfg.plant.counts_per_rad,
@@ -84,9 +87,11 @@ class PlantState:
         poses: npt.ArrayLike | Sequence[Pose],
         walls: Walls | None = None,
         radius: float = 0.0,
+        params: PlantParams | None = None,
     ) -> PlantState:
         """Robots at rest at `poses` ((B, 3) x, y, phi or a list of Pose). Clearance is
-        computed when `walls` (and the body `radius`) are given, else +inf until the first step.
+        computed when `walls` are given, of the footprint of `params` (else of a circle of
+        `radius`), or +inf until the first step.
         """
         if isinstance(poses, Sequence) and poses and isinstance(poses[0], Pose):
             arr = np.array([[p.x, p.y, p.phi] for p in poses if isinstance(p, Pose)])
@@ -95,9 +100,12 @@ class PlantState:
         arr = arr.astype(np.float64).reshape(-1, 3)
         b = arr.shape[0]
         zeros = np.zeros(b)
-        clearance = (
-            np.full(b, np.inf) if walls is None else walls.clearance(arr[:, 0], arr[:, 1], radius)
-        )
+        if walls is None:
+            clearance = np.full(b, np.inf)
+        elif params is not None:
+            clearance = footprint_clearance(params, walls, arr[:, 0], arr[:, 1], arr[:, 2])
+        else:
+            clearance = walls.clearance(arr[:, 0], arr[:, 1], radius)
         return cls(
             x=arr[:, 0].copy(),
             y=arr[:, 1].copy(),
@@ -209,30 +217,72 @@ def plant_step(
     )
 
 
+def _wheel_centres(
+    p: PlantParams, x: FloatArray, y: FloatArray, phi: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """(x, y) of the left and the right wheel's centre, at ±L along the axle."""
+    ox, oy = -p.half_track * np.sin(phi), p.half_track * np.cos(phi)
+    return x + ox, y + oy, x - ox, y - oy
+
+
+def footprint_clearance(
+    p: PlantParams, walls: Walls, x: FloatArray, y: FloatArray, phi: FloatArray
+) -> FloatArray:
+    """(B,) distance from the robot's outline to the nearest wall: the body circle and, with
+    the wheels in the footprint, the circle round each tyre (m, < 0 overlapping)."""
+    clear = walls.clearance(x, y, p.body_radius)
+    if p.wheel_circle <= 0.0:
+        return clear
+    lx, ly, rx, ry = _wheel_centres(p, x, y, phi)
+    wheels = walls.clearance(np.concatenate([lx, rx]), np.concatenate([ly, ry]), p.wheel_circle)
+    b = x.shape[0]
+    out: FloatArray = np.minimum(clear, np.minimum(wheels[:b], wheels[b:]))
+    return out
+
+
+def _footprint_contact(
+    p: PlantParams, walls: Walls, x: FloatArray, y: FloatArray, phi: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Per robot, the clearance of its deepest part (body or a wheel) and that part's
+    outward normal (B, 2)."""
+    c = walls.contact(x, y, p.body_radius)
+    if p.wheel_circle <= 0.0:
+        return c.clearance, c.normal
+    lx, ly, rx, ry = _wheel_centres(p, x, y, phi)
+    b = x.shape[0]
+    w = walls.contact(np.concatenate([lx, rx]), np.concatenate([ly, ry]), p.wheel_circle)
+    parts = np.stack([c.clearance, w.clearance[:b], w.clearance[b:]])  # (3, B)
+    normals = np.stack([c.normal, w.normal[:b], w.normal[b:]])  # (3, B, 2)
+    k = np.argmin(parts, axis=0)
+    rows = np.arange(b)
+    return parts[k, rows], normals[k, rows]
+
+
 def _resolve_contact(
     p: PlantParams, walls: Walls, x: FloatArray, y: FloatArray, phi: FloatArray, v: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray, FloatArray]:
-    """Push overlapping circles out along the normal; remove the speed into the wall."""
+    """Push an overlapping outline out along the normal of its deepest part (the body or a
+    wheel); remove the speed into the wall."""
     touched = np.zeros(x.shape[0], dtype=np.bool_)
-    clear = walls.clearance(x, y, p.body_radius)
+    clear = footprint_clearance(p, walls, x, y, phi)
     # Common case, nothing overlapping: the clearance alone (same numbers as `contact`).
     if _count(clear < -_PUSHED) == 0:
         return x, y, v, touched, clear
     hx, hy = np.cos(phi), np.sin(phi)
-    c = walls.contact(x, y, p.body_radius)
+    depth_c, normal = _footprint_contact(p, walls, x, y, phi)
     for _ in range(CONTACT_ITERATIONS):
         # Not < 0: a circle just pushed out reads ±1e-17, and must not lose speed again.
-        hit = c.clearance < -_PUSHED
+        hit = depth_c < -_PUSHED
         if not hit.any():
             break
         touched |= hit
-        depth = np.where(hit, -c.clearance, 0.0)
-        x = x + depth * c.normal[:, 0]
-        y = y + depth * c.normal[:, 1]
-        hn = hx * c.normal[:, 0] + hy * c.normal[:, 1]
+        depth = np.where(hit, -depth_c, 0.0)
+        x = x + depth * normal[:, 0]
+        y = y + depth * normal[:, 1]
+        hn = hx * normal[:, 0] + hy * normal[:, 1]
         v = np.where(hit & (v * hn < 0.0), v * (1.0 - hn * hn), v)
-        c = walls.contact(x, y, p.body_radius)
-    return x, y, v, touched, c.clearance
+        depth_c, normal = _footprint_contact(p, walls, x, y, phi)
+    return x, y, v, touched, depth_c
 
 
 def encoder_counts(p: PlantParams, state: PlantState) -> IntArray:

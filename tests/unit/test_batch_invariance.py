@@ -58,6 +58,8 @@ def _row(x: Any, i: int) -> list[bytes]:
         v = getattr(x, f.name)
         if dataclasses.is_dataclass(v):
             out += _row(v, i)
+        elif v is None:  # an optional part not in use (the object's planar fields)
+            out.append(b"none")
         else:
             out.append(np.asarray(v)[i].tobytes())
     return out

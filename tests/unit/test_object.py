@@ -161,9 +161,72 @@ def test_a_batch_step_equals_single_steps() -> None:
     batch = run(accels)[-1]
     singles = [run(accels[:, i : i + 1])[-1] for i in range(6)]
     for f in dataclasses.fields(batch):
+        if getattr(batch, f.name) is None:  # the planar fields, unused in 1-D
+            assert all(getattr(x, f.name) is None for x in singles), f.name
+            continue
         joined = np.concatenate([getattr(x, f.name) for x in singles])
         np.testing.assert_array_equal(getattr(batch, f.name), joined, err_msg=f.name)
     assert batch.tilt[3] == 0.0
     assert not batch.slipped[3]
     assert batch.slipped.any()
     assert batch.toppled.any() or np.any(batch.tilt != 0.0)
+
+
+def test_a_steady_turn_tips_it_sideways_where_v2_over_r_passes_g_cot_delta() -> None:
+    """A constant-radius turn at constant speed: the only acceleration is v²/r towards the
+    centre. Just below v² / r = g cot δ it never tips; just above it starts at the 1-D
+    formula's rate about the axis across the turn, outwards."""
+    r = 0.5
+    for factor, tips in ((0.999, False), (1.02, True)):
+        v = math.sqrt(factor * P.tip_accel * r)
+        lat = v * v / r  # left turn: towards +y
+        s = ObjectState.rest(1)
+        for _ in range(200):
+            s = object_step(P, s, np.zeros(1), DT, np.array([lat]))
+        assert (s.tilt[0] != 0.0) == tips
+    s1 = object_step(P, ObjectState.rest(1), np.zeros(1), DT, np.array([1.02 * P.tip_accel]))
+    assert s1.axis_x is not None
+    assert s1.axis_y is not None
+    assert (s1.axis_x[0], s1.axis_y[0]) == pytest.approx((0.0, 1.0))
+    expected = K * (1.02 * P.tip_accel * math.sin(P.delta) - P.g * math.cos(P.delta))
+    assert s1.tilt_rate[0] / DT == pytest.approx(expected, rel=1e-12)
+
+
+def test_the_combined_acceleration_tips_it_where_neither_part_would() -> None:
+    """0.8 g cot δ forwards and 0.8 g cot δ sideways: each below the threshold, together
+    1.13 g cot δ: it tips, along the diagonal; the fore-aft model alone never would."""
+    a = np.full(1, 0.8 * P.tip_accel)
+    planar, fore_aft = ObjectState.rest(1), ObjectState.rest(1)
+    for _ in range(300):
+        planar = object_step(P, planar, a, DT, a)
+        fore_aft = object_step(P, fore_aft, a, DT)
+    assert planar.tilt[0] > 0.0
+    assert fore_aft.tilt[0] == 0.0
+    assert planar.axis_x is not None
+    assert planar.axis_y is not None
+    assert (planar.axis_x[0], planar.axis_y[0]) == pytest.approx((math.sqrt(0.5),) * 2)
+
+
+def test_without_sideways_acceleration_the_planar_model_is_the_1d_one() -> None:
+    rng = np.random.default_rng(9)
+    accels = rng.normal(0.0, 3.0, (800, 5))
+    one_d = run(accels)[-1]
+    s = ObjectState.rest(5)
+    # A sideways kick first fixes the planar fields, then only fore-aft accelerations.
+    for a in accels:
+        s = object_step(P, s, a, DT, np.zeros(5) + 1e-300)
+    np.testing.assert_array_equal(s.tilt, one_d.tilt)
+    np.testing.assert_array_equal(s.slide, one_d.slide)
+    np.testing.assert_array_equal(s.toppled, one_d.toppled)
+
+
+def test_sliding_follows_the_combined_acceleration() -> None:
+    """Beyond μs g sideways (a hard bend on a slippery plate) it slides outwards, the
+    rate growing at μk g − a_lat."""
+    slippery = dataclasses.replace(P, mu_static=0.1, mu_kinetic=0.05, delta=math.radians(89.9))
+    lat = np.full(1, 2.0)  # > μs g = 0.98 m/s²
+    s = object_step(slippery, ObjectState.rest(1), np.zeros(1), DT, lat)
+    assert s.sliding[0]
+    assert s.slide_rate_y is not None
+    assert s.slide_rate_y[0] / DT == pytest.approx(-(2.0 - 0.05 * P.g), rel=1e-12)
+    assert s.slide_rate[0] == 0.0

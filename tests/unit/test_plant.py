@@ -21,7 +21,9 @@ from services.simulator.walls import Walls
 
 DT = 0.001
 CFG = Config()
-P = PlantParams.from_config(CFG)
+WITH_WHEELS = PlantParams.from_config(CFG)
+# The body circle's contact in closed form: the tests below but the wheel ones take it alone.
+P = dataclasses.replace(WITH_WHEELS, wheel_circle=0.0)
 FAR = Walls.from_segments(np.array([[[100.0, -1.0], [100.0, 1.0]]]))  # nothing nearby
 WALL_X1 = Walls.from_segments(np.array([[[1.0, -5.0], [1.0, 5.0]]]))  # wall across x = 1
 WALL_Y = Walls.from_segments(np.array([[[-5.0, 0.5], [50.0, 0.5]]]))  # wall along y = 0.5
@@ -213,3 +215,37 @@ def test_a_batch_step_equals_single_steps() -> None:
 def test_bad_dt_is_refused() -> None:
     with pytest.raises(ValueError, match="dt"):
         plant_step(P, PlantState.at(np.zeros((1, 3))), np.zeros((1, 2)), [False], FAR, 0.0)
+
+
+def test_a_wheel_touching_a_wall_is_contact_while_the_body_circle_is_clear() -> None:
+    """Side on to a wall along y = 0.5: the left tyre's circle (radius hypot(R_w, w/2) at
+    +L) reaches it at y = 0.5 - L - r_w while the body circle is 4 cm clear; driven sideways
+    it is stopped there, not at the body's 0.5 - R."""
+    wp = dataclasses.replace(WITH_WHEELS, friction_v=0.0, friction_phi=0.0)
+    r_w = CFG.robot.wheel_circle
+    assert r_w == pytest.approx(math.hypot(CFG.robot.wheel_radius, CFG.robot.wheel_width / 2))
+    y_touch = 0.5 - wp.half_track - r_w
+    s0 = PlantState.at(np.array([[0.0, y_touch - 1e-4, 0.0]]), WALL_Y, params=wp)
+    assert s0.clearance[0] == pytest.approx(1e-4, abs=1e-12)  # the wheel, not the body
+    assert 0.5 - (y_touch - 1e-4) - wp.body_radius > 0.05  # the body circle is far
+    # Heading +y (turned a quarter left) the wheels lie along x: the body leads, 0.5 - R.
+    turned = PlantState.at(np.array([[0.0, 0.0, math.pi / 2]]), WALL_Y, params=wp)
+    assert turned.clearance[0] == pytest.approx(0.5 - wp.body_radius)
+    # Driving along the wall while drifting into it: a side-on robot cannot move sideways
+    # by itself, so push it with its heading 10° into the wall.
+    angle = math.radians(10.0)
+    s1 = moving(wp, 0.5, 0.0, (0.0, y_touch - 1e-4, angle))
+    after = run(wp, s1, np.zeros((1, 2)), 200, WALL_Y)
+    assert any(x.contact[0] for x in after)
+    assert min(x.clearance[0] for x in after) >= -1e-9
+    left_wheel_y = [x.y[0] + wp.half_track * math.cos(x.phi[0]) for x in after]
+    assert max(left_wheel_y) <= 0.5 - r_w + 1e-9
+
+
+def test_footprint_body_alone_is_the_papers_circle() -> None:
+    from schemas.config import RobotParams
+
+    body = PlantParams.from_config(Config(robot=RobotParams(footprint="body")))
+    assert body.wheel_circle == 0.0
+    s0 = PlantState.at(np.array([[0.0, 0.25, 0.0]]), WALL_Y, params=body)
+    assert s0.clearance[0] == pytest.approx(0.25 - body.body_radius)

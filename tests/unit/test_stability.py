@@ -72,9 +72,7 @@ def test_only_the_sensors_that_see_the_walls_count() -> None:
 
 def test_eq15_fails_below_min_c_phi_and_is_sufficient_for_eq14() -> None:
     base = analyse(Config(sensors=LONG_RANGE), 0.2, 3.0)
-    just_below = Config(
-        reference=ReferenceParams(c_phi=base.min_c_phi * 0.99), sensors=LONG_RANGE
-    )
+    just_below = Config(reference=ReferenceParams(c_phi=base.min_c_phi * 0.99), sensors=LONG_RANGE)
     assert not all(analyse(just_below, 0.2, 3.0).eq15)
     above = Config(reference=ReferenceParams(c_phi=base.min_c_phi * 1.01), sensors=LONG_RANGE)
     r = analyse(above, 0.2, 3.0)
