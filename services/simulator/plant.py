@@ -230,13 +230,17 @@ def footprint_clearance(
 ) -> FloatArray:
     """(B,) distance from the robot's outline to the nearest wall: the body circle and, with
     the wheels in the footprint, the circle round each tyre (m, < 0 overlapping)."""
-    clear = walls.clearance(x, y, p.body_radius)
     if p.wheel_circle <= 0.0:
-        return clear
-    lx, ly, rx, ry = _wheel_centres(p, x, y, phi)
-    wheels = walls.clearance(np.concatenate([lx, rx]), np.concatenate([ly, ry]), p.wheel_circle)
+        return walls.clearance(x, y, p.body_radius)
+    # One query for the three centres (distances from points, then each part's radius).
     b = x.shape[0]
-    out: FloatArray = np.minimum(clear, np.minimum(wheels[:b], wheels[b:]))
+    ox, oy = -p.half_track * np.sin(phi), p.half_track * np.cos(phi)
+    px = np.concatenate([x, x + ox, x - ox])
+    py = np.concatenate([y, y + oy, y - oy])
+    d = walls.clearance(px, py, 0.0)
+    out: FloatArray = np.minimum(
+        d[:b] - p.body_radius, np.minimum(d[b : 2 * b], d[2 * b :]) - p.wheel_circle
+    )
     return out
 
 
