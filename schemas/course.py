@@ -114,7 +114,15 @@ def point_in_polygon(p: Point, poly: list[Point]) -> bool:
     return inside
 
 
-SHIPPED = ("corridor", "obstacles")
+def _shipped() -> tuple[str, ...]:
+    """The courses in the package's `courses/` folder, by name (a file there is shipped)."""
+    folder = resources.files("schemas") / "courses"
+    names = [f.name.removesuffix(".yaml") for f in folder.iterdir() if f.name.endswith(".yaml")]
+    # corridor first: the default, as the help texts name it
+    return tuple(sorted(names, key=lambda n: (n != "corridor", n)))
+
+
+SHIPPED = _shipped()
 
 
 def course_from_data(data: Any, source: str, body_radius: float = 0.11) -> Course:
