@@ -331,19 +331,19 @@ def reference_step(
     forcing = u - s * (brake + gov)  # held over the step
 
     force = forcing - p.c_v * v  # F of Eq. (4), incl. −C_v v
-    mass = np.where(modes.tumble, np.maximum(p.mass0, np.abs(force) / p.accel_limit), p.mass0)
+    limit = _accel_limit(p, modes, v, w)  # Eq. (19)'s v̇max; a4: what the turn leaves
+    mass = np.where(modes.tumble, np.maximum(p.mass0, np.abs(force) / limit), p.mass0)
 
     v_new = _integrate_v(p, v, s, u, forcing, mass, dt)
 
     torque = (u_r - u_l) * p.half_track + steer
     w_inf = torque / p.c_phi
     w_new = w_inf + (w - w_inf) * math.exp(-p.c_phi * dt / p.inertia)
+    w_new = _turn_cap(p, modes, v_new, w_new)
 
     turn = p.half_track * w_new
-    wheel_l = v_new - turn
-    wheel_l /= p.wheel_radius
-    wheel_r = v_new + turn
-    wheel_r /= p.wheel_radius
+    wheel_l = (v_new - turn) / p.wheel_radius
+    wheel_r = (v_new + turn) / p.wheel_radius
     v_dot = v_new - v
     v_dot /= dt
     omega_dot = w_new - w
@@ -365,6 +365,32 @@ def reference_step(
         wheel_r=wheel_r,
     )
     return RefState(v=v_new, omega=w_new), out
+
+
+# a4: the share of v̇max a turn's centripetal acceleration may take; v̇ keeps the rest,
+# sqrt(1 − 0.6²) = 0.8 of it at most, so that |(v̇, v ω)| <= v̇max.
+LATERAL_SHARE = 0.6
+
+
+def _accel_limit(p: RefParams, modes: Modes, v: FloatArray, w: FloatArray) -> FloatArray | float:
+    """The |v̇| limit of the tumble avoidance: v̇max (Eq. 19); in a4 (beyond the paper) what
+    the turn leaves of it, since the object feels (v̇, v ω), not v̇ alone."""
+    if not _count(modes.governor):
+        return p.accel_limit
+    lat = np.minimum(np.abs(v * w), LATERAL_SHARE * p.accel_limit)
+    turning = lat > 0.0
+    long = np.sqrt(p.accel_limit**2 - lat * lat)
+    out: FloatArray = np.where(modes.governor & turning, long, p.accel_limit)
+    return out
+
+
+def _turn_cap(p: RefParams, modes: Modes, v: FloatArray, w: FloatArray) -> FloatArray:
+    """a4: ω limited so that the centripetal v ω is at most LATERAL_SHARE of v̇max."""
+    if not _count(modes.governor):
+        return w
+    cap = LATERAL_SHARE * p.accel_limit / np.maximum(np.abs(v), 1e-9)
+    out: FloatArray = np.where(modes.governor, np.clip(w, -cap, cap), w)
+    return out
 
 
 def _governor(
