@@ -40,6 +40,7 @@ class Sticks:
     """Every `stick` message of the robot with its arrival time."""
 
     got: list[tuple[float, StickInput]] = field(default_factory=list)
+    wall: list[float] = field(default_factory=list)  # time.time() of each arrival
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def on(self, k: str, payload: bytes) -> None:
@@ -47,6 +48,15 @@ class Sticks:
         assert isinstance(msg, StickInput)
         with self.lock:
             self.got.append((time.monotonic(), msg))
+            self.wall.append(time.time())
+
+    def since_page_event(self, page_ms: float, pred: Callable[[StickInput], bool]) -> float:
+        """s from an event the page stamped (ms since the epoch, the same machine's clock)
+        to the first message after it that satisfies pred."""
+        with self.lock:
+            at = next(w for w, (_, m) in zip(self.wall, self.got, strict=True)
+                      if w >= page_ms / 1e3 and pred(m))  # fmt: skip
+        return at - page_ms / 1e3
 
     def first_after(self, t0: float, pred: Callable[[StickInput], bool]) -> float | None:
         """Arrival of the first message after t0 that satisfies pred."""
@@ -157,6 +167,7 @@ navigator.getGamepads = () => [window.__pad];
 window.dispatchEvent(new Event("gamepadconnected"));
 """
 HIDE = """
+window.mrcConsole.eventAt = performance.timeOrigin + performance.now();
 Object.defineProperty(document, "hidden", {value: true, configurable: true});
 Object.defineProperty(document, "visibilityState", {value: "hidden", configurable: true});
 document.dispatchEvent(new Event("visibilitychange"));
@@ -166,6 +177,7 @@ delete document.hidden; delete document.visibilityState;
 document.dispatchEvent(new Event("visibilitychange"));
 """
 UNPLUG = """
+window.mrcConsole.eventAt = performance.timeOrigin + performance.now();
 window.__pad = null;
 navigator.getGamepads = () => [null];
 window.dispatchEvent(new Event("gamepaddisconnected"));
@@ -189,13 +201,17 @@ def test_a_person_drives_from_the_browser(system: System, tmp_path: Path) -> Non
         wait_until(lambda: bool(s.got) and released(s.latest()), 10, "released sticks at rest")
 
         # Keyboard: hold ArrowUp, then let go.
+        # Timed from the key events as the page saw them: what WebDriver takes to deliver a
+        # key to the page is the test harness's, not the console's.
         t0 = time.monotonic()
         ActionChains(d).key_down(Keys.ARROW_UP).perform()
-        pressed = s.wait(t0, forward, "both sticks forward after ArrowUp")
+        s.wait(t0, forward, "both sticks forward after ArrowUp")
+        pressed = s.since_page_event(js(d, "window.mrcConsole.keyDownAt"), forward)
         time.sleep(0.5)  # hold it: the robot drives
         t1 = time.monotonic()
         ActionChains(d).key_up(Keys.ARROW_UP).perform()
-        let_go = s.wait(t1, released, "zero after ArrowUp is released")
+        s.wait(t1, released, "zero after ArrowUp is released")
+        let_go = s.since_page_event(js(d, "window.mrcConsole.keyUpAt"), released)
         print(f"\nArrowUp -> stick {pressed * 1e3:.0f} ms; release -> zero {let_go * 1e3:.0f} ms")
         assert pressed < PRESS
         assert let_go < RELEASE
@@ -206,7 +222,8 @@ def test_a_person_drives_from_the_browser(system: System, tmp_path: Path) -> Non
         s.wait(t_hide, forward, "both sticks forward before the tab hides")
         t_hidden = time.monotonic()
         d.execute_script(HIDE)
-        hidden = s.wait(t_hidden, released, "zero after the tab went to the background")
+        s.wait(t_hidden, released, "zero after the tab went to the background")
+        hidden = s.since_page_event(js(d, "window.mrcConsole.eventAt"), released)
         assert hidden < RELEASE
         ActionChains(d).key_up(Keys.ARROW_UP).perform()
         d.execute_script(SHOW)
@@ -223,7 +240,8 @@ def test_a_person_drives_from_the_browser(system: System, tmp_path: Path) -> Non
         wait_until(lambda: "test pad" in d.find_element("id", "pad").text, 5, "the pad shown")
         t3 = time.monotonic()
         d.execute_script(UNPLUG)
-        unplugged = s.wait(t3, released, "zero after the pad is unplugged")
+        s.wait(t3, released, "zero after the pad is unplugged")
+        unplugged = s.since_page_event(js(d, "window.mrcConsole.eventAt"), released)
         assert unplugged < RELEASE
 
         # A second page watches; when the first closes, with its key held, the sticks go to
@@ -241,8 +259,9 @@ def test_a_person_drives_from_the_browser(system: System, tmp_path: Path) -> Non
         s.wait(t4, forward, "the first page driving again")
         t5 = time.monotonic()
         d.close()
+        gone = time.monotonic() - t5  # WebDriver's own time to close the window
         closed = s.wait(t5, released, "zero after the driving page closed")
-        assert closed < RELEASE
+        assert closed - gone < RELEASE, (closed, gone)
         d.switch_to.window(second)
         wait_page(d, "window.mrcConsole.state.drives === true", "the second page taking over")
         assert d.find_element("id", "role").text == "you drive"

@@ -17,6 +17,7 @@ const app = {
   trail: [], runId: null, held: new Set(), keyStick: [0, 0], stopLatch: false,
   lastTick: performance.now(), frames: 0, fps: 0, fpsAt: performance.now(),
   sent: 0, lastSent: null, padName: null, lastEventN: 0, startSent: null, padStartHeld: false,
+  keyDownAt: null, keyUpAt: null, // when the page saw the last drive key go down / up
 };
 window.mrcConsole = app; // for tests and `mrc bench console`
 
@@ -79,10 +80,16 @@ window.addEventListener("keydown", (ev) => {
     app.held.clear(); app.keyStick = [0, 0]; app.stopLatch = true;
     send({ type: "release" }); ev.preventDefault(); return;
   }
-  if (KEYMAP[ev.code]) { app.held.add(ev.code); app.stopLatch = false; ev.preventDefault(); }
+  if (KEYMAP[ev.code]) {
+    if (!app.held.has(ev.code)) app.keyDownAt = performance.timeOrigin + performance.now();
+    app.held.add(ev.code); app.stopLatch = false; ev.preventDefault();
+  }
 });
 window.addEventListener("keyup", (ev) => {
-  if (KEYMAP[ev.code]) { app.held.delete(ev.code); ev.preventDefault(); }
+  if (KEYMAP[ev.code]) {
+    app.keyUpAt = performance.timeOrigin + performance.now(); // ms since the epoch
+    app.held.delete(ev.code); ev.preventDefault();
+  }
 });
 window.addEventListener("blur", () => { app.held.clear(); app.keyStick = [0, 0]; });
 document.addEventListener("visibilitychange", () => {
