@@ -16,7 +16,6 @@ from mrc_cli.options import (
     RtPriorityOpt,
     UserOpt,
     VerboseOpt,
-    bus_settings,
 )
 from schemas.errors import ConfigError
 
@@ -58,10 +57,9 @@ def serve_console(
     rt_priority: int = 0,
 ) -> None:
     """Run the console for `robot` as that robot's stick reader until SIGINT/SIGTERM."""
+    from mrc_cli.commands.services import serve_node
     from schemas.config import load_config
-    from services.bus import open_bus
     from services.console.node import ConsoleService, ConsoleSettings
-    from services.runner import NodeSettings, run_node
 
     if not 0 <= port <= 65535:
         raise ConfigError("console", "--port", f"must be 0-65535, got {port}")
@@ -76,14 +74,7 @@ def serve_console(
         ),
         load_config(config),
     )
-    settings = NodeSettings(
-        name=svc.name,
-        robot=robot,
-        serves=(robot,),
-        bus=bus_settings(connect, user, password),
-        rt_priority=rt_priority,
-    )
-    run_node(svc, settings, open_bus)
+    serve_node(svc, robot, connect, user, password, (robot,), rt_priority)
 
 
 def console_from_env(

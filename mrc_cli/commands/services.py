@@ -34,7 +34,7 @@ AwaitOpt = Annotated[
 ]
 
 
-def _serve(
+def serve_node(
     svc: Service,
     group: str,
     connect: list[str] | None,
@@ -99,7 +99,7 @@ def simulator(
         ),
         load_config(config),
     )
-    _serve(svc, g, connect, user, password, robots, rt_priority)
+    serve_node(svc, g, connect, user, password, robots, rt_priority)
 
 
 @app.command()
@@ -151,7 +151,7 @@ def controller(
         ),
         cfg,
     )
-    _serve(svc, g, connect, user, password, robots, rt_priority)
+    serve_node(svc, g, connect, user, password, robots, rt_priority)
 
 
 @app.command()
@@ -203,7 +203,7 @@ def stick(
         ),
         load_config(config),
     )
-    _serve(svc, g, connect, user, password, robots, rt_priority)
+    serve_node(svc, g, connect, user, password, robots, rt_priority)
 
 
 @app.command()
@@ -240,4 +240,4 @@ def safety(
     svc = SafetyMonitor(
         SafetySettings(robots=robots, stale_timeout=stale_timeout, stale=stale), load_config(config)
     )
-    _serve(svc, g, connect, user, password, robots, rt_priority)
+    serve_node(svc, g, connect, user, password, robots, rt_priority)

@@ -7,10 +7,9 @@ from typing import Annotated
 import typer
 
 from mrc_cli.app import app, handles_errors, setup_logging
-from mrc_cli.options import ConnectOpt, PasswordOpt, UserOpt, VerboseOpt, bus_settings
+from mrc_cli.commands.services import serve_node
+from mrc_cli.options import ConnectOpt, PasswordOpt, UserOpt, VerboseOpt
 from schemas.topics import DEFAULT_ROBOT, topic
-from services.bus import open_bus
-from services.runner import NodeSettings, run_node
 
 
 @app.command()
@@ -67,10 +66,4 @@ def view(
     svc = ViewService(
         ViewSettings(host=host, port=port, robots=tuple(robots)), drawn, on_ready=on_ready
     )
-    settings = NodeSettings(
-        name=svc.name,
-        robot=robots[0] if robots else DEFAULT_ROBOT,
-        serves=tuple(robots),
-        bus=bus_settings(connect, user, password),
-    )
-    run_node(svc, settings, open_bus)
+    serve_node(svc, robots[0] if robots else DEFAULT_ROBOT, connect, user, password, tuple(robots))

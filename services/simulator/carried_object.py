@@ -155,23 +155,28 @@ def object_step(
     return _step_2d(p, state, a, lat, dt)
 
 
-def _step_1d(p: ObjectParams, state: ObjectState, a: FloatArray, dt: float) -> ObjectState:
-    toppled = state.toppled
-
-    # Tipping.
+def _tip(
+    p: ObjectParams, state: ObjectState, along: FloatArray, starts: BoolArray, dt: float
+) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """One step of the tipping equation under the acceleration `along` the tilt axis, for
+    objects tipping or starting to (`starts`): tilt, its rate, and which fell this step."""
     th, om = state.tilt, state.tilt_rate
     flat = (th == 0.0) & (om == 0.0)
-    starts = flat & (np.abs(a) > p.tip_accel)
-    tipping = ~toppled & (~flat | starts)
-    side = np.where(th != 0.0, np.sign(th), np.where(om != 0.0, np.sign(om), np.sign(a)))
-    om1 = om + dt * tilt_accel(p, th, a, side)
+    tipping = ~state.toppled & (~flat | starts)
+    side = np.where(th != 0.0, np.sign(th), np.where(om != 0.0, np.sign(om), np.sign(along)))
+    om1 = om + dt * tilt_accel(p, th, along, side)
     th1 = th + dt * om1
     landed = tipping & (side * th1 <= 0.0)
     falls = tipping & ~landed & (np.abs(th1) >= p.topple_tilt)
     th1 = np.where(landed, 0.0, np.where(falls, side * p.topple_tilt, th1))
     om1 = np.where(landed | falls, 0.0, om1)
-    tilt = np.where(tipping, th1, th)
-    tilt_rate = np.where(tipping, om1, om)
+    return np.where(tipping, th1, th), np.where(tipping, om1, om), falls
+
+
+def _step_1d(p: ObjectParams, state: ObjectState, a: FloatArray, dt: float) -> ObjectState:
+    toppled = state.toppled
+    flat = (state.tilt == 0.0) & (state.tilt_rate == 0.0)
+    tilt, tilt_rate, falls = _tip(p, state, a, flat & (np.abs(a) > p.tip_accel), dt)
 
     # Sliding.
     over = np.abs(a) > p.slip_accel
@@ -202,25 +207,14 @@ def _step_2d(
     mag = np.hypot(a, lat)
 
     # Tipping along the axis e, chosen at onset.
-    th, om = state.tilt, state.tilt_rate
-    flat = (th == 0.0) & (om == 0.0)
+    flat = (state.tilt == 0.0) & (state.tilt_rate == 0.0)
     starts = flat & ~toppled & (mag > p.tip_accel)
     safe = np.where(mag > 0.0, mag, 1.0)
     ux, uy = a / safe, lat / safe
     flip = (ux < 0.0) | ((ux == 0.0) & (uy < 0.0))  # e points forwards (or left)
     ex = np.where(starts, np.where(flip, -ux, ux), ex)
     ey = np.where(starts, np.where(flip, -uy, uy), ey)
-    along = a * ex + lat * ey
-    tipping = ~toppled & (~flat | starts)
-    side = np.where(th != 0.0, np.sign(th), np.where(om != 0.0, np.sign(om), np.sign(along)))
-    om1 = om + dt * tilt_accel(p, th, along, side)
-    th1 = th + dt * om1
-    landed = tipping & (side * th1 <= 0.0)
-    falls = tipping & ~landed & (np.abs(th1) >= p.topple_tilt)
-    th1 = np.where(landed, 0.0, np.where(falls, side * p.topple_tilt, th1))
-    om1 = np.where(landed | falls, 0.0, om1)
-    tilt = np.where(tipping, th1, th)
-    tilt_rate = np.where(tipping, om1, om)
+    tilt, tilt_rate, falls = _tip(p, state, a * ex + lat * ey, starts, dt)
 
     # Sliding, in the plane.
     over = mag > p.slip_accel
