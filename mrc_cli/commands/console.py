@@ -57,7 +57,7 @@ def serve_console(
     rt_priority: int = 0,
 ) -> None:
     """Run the console for `robot` as that robot's stick reader until SIGINT/SIGTERM."""
-    from mrc_cli.commands.services import serve_node
+    from mrc_cli.serve import serve_node
     from schemas.config import load_config
     from services.console.node import ConsoleService, ConsoleSettings
 

@@ -17,12 +17,10 @@ from mrc_cli.options import (
     RtPriorityOpt,
     UserOpt,
     VerboseOpt,
-    bus_settings,
 )
+from mrc_cli.serve import serve_node
 from schemas.config import load_config
 from schemas.messages import Condition
-from services.bus import open_bus
-from services.runner import NodeSettings, Service, run_node
 
 CourseOpt = Annotated[
     str, typer.Option("--course", envvar="MRC_COURSE", help="course name or file")
@@ -32,26 +30,6 @@ AwaitOpt = Annotated[
     bool,
     typer.Option("--await-runs", help="act only on robots whose `run` start event has come"),
 ]
-
-
-def serve_node(
-    svc: Service,
-    group: str,
-    connect: list[str] | None,
-    user: str | None,
-    pw: str | None,
-    robots: tuple[str, ...],
-    rt_priority: int = 0,
-) -> None:
-    """Run `svc` as its own node until SIGINT/SIGTERM or its work is done."""
-    settings = NodeSettings(
-        name=svc.name,
-        robot=group,
-        serves=robots,
-        bus=bus_settings(connect, user, pw),
-        rt_priority=rt_priority,
-    )
-    run_node(svc, settings, open_bus)
 
 
 def _robots(robots: list[str] | None) -> tuple[str, ...]:

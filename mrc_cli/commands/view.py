@@ -7,8 +7,8 @@ from typing import Annotated
 import typer
 
 from mrc_cli.app import app, handles_errors, setup_logging
-from mrc_cli.commands.services import serve_node
 from mrc_cli.options import ConnectOpt, PasswordOpt, UserOpt, VerboseOpt
+from mrc_cli.serve import serve_node
 from schemas.topics import DEFAULT_ROBOT, topic
 
 
