@@ -104,6 +104,7 @@ services:
     command: [stick, --source, "${MRC_STICK_SOURCE:-operator:${MRC_OPERATOR:-1}}"]
     environment:
       <<: *rt-environment
+      MRC_CONDITION: ${MRC_CONDITION:-a3}   # what a synthetic operator is told the robot does
       MRC_CONSOLE_HOST: ${MRC_CONSOLE_HOST:-127.0.0.1}
       MRC_CONSOLE_PORT: ${MRC_CONSOLE_PORT:-8090}
       MRC_CONSOLE_TOKEN: ${MRC_CONSOLE_TOKEN:-}

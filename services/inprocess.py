@@ -68,7 +68,7 @@ def run_inprocess(
         cfg,
         course,
         [
-            (i, n, s.seed_for("operator"))
+            (i, n, s.seed_for("operator"), s.condition)
             for i, (s, n) in enumerate(zip(specs, numbers, strict=True))
         ],
     )

@@ -147,6 +147,14 @@ def stick(
     group: GroupOpt = None,
     course: CourseOpt = "corridor",
     seed: SeedOpt = 0,
+    condition: Annotated[
+        str,
+        typer.Option(
+            "--condition",
+            envvar="MRC_CONDITION",
+            help="the condition a synthetic operator is told (what it relies on), a1-a4",
+        ),
+    ] = "a3",
     lockstep: LockstepOpt = False,
     config: ConfigOpt = None,
     connect: ConnectOpt = None,
@@ -174,10 +182,24 @@ def stick(
         # page 26 -> 60 fps beside the real-time services on two cores).
         console_from_env(robots[0], course, config, connect, user, password, rt_priority=0)
         return
+    from schemas.errors import ConfigError
+    from schemas.messages import CONDITIONS
+
+    if condition not in CONDITIONS:
+        raise ConfigError(
+            "--condition", condition, f"unknown condition (use {', '.join(CONDITIONS)})"
+        )
+    told: Condition = condition
     g = group or robots[0]
     svc = StickService(
         StickSettings(
-            robots=robots, group=g, lockstep=lockstep, source=source, course=course, seed=seed
+            robots=robots,
+            group=g,
+            lockstep=lockstep,
+            source=source,
+            course=course,
+            seed=seed,
+            condition=told,
         ),
         load_config(config),
     )

@@ -7,7 +7,7 @@ import numpy as np
 
 from schemas.config import Config
 from schemas.course import Course
-from schemas.messages import TruthState
+from schemas.messages import Condition, TruthState
 from services.operator.model import OperatorBatch
 from services.operator.profiles import profile
 from services.stick.source import StickSourceError
@@ -26,12 +26,17 @@ def operator_number(spec: str) -> int | None:
 
 
 class Operators:
-    """A batch of synthetic operators, one per robot index given."""
+    """A batch of synthetic operators, one per row: (robot index, profile number, seed
+    entropy, the condition the operator is told)."""
 
-    def __init__(self, cfg: Config, course: Course, rows: list[tuple[int, int, list[int]]]) -> None:
-        self.index = [i for i, _, _ in rows]
-        seeds = [int(np.random.SeedSequence(s).generate_state(1)[0]) for _, _, s in rows]
-        self.batch = OperatorBatch([profile(n) for _, n, _ in rows], course, cfg, seeds)
+    def __init__(
+        self, cfg: Config, course: Course, rows: list[tuple[int, int, list[int], Condition]]
+    ) -> None:
+        self.index = [i for i, _, _, _ in rows]
+        seeds = [int(np.random.SeedSequence(s).generate_state(1)[0]) for _, _, s, _ in rows]
+        self.batch = OperatorBatch(
+            [profile(n) for _, n, _, _ in rows], course, cfg, seeds, [c for *_, c in rows]
+        )
 
     def step(self, t: float, truths: list[TruthState | None]) -> tuple[np.ndarray, np.ndarray]:
         obs = np.array(

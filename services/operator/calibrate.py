@@ -81,16 +81,22 @@ class StudyTable:
         return [self.row(s, c) for s in self.seeds for c in CONDITIONS]
 
     def failures(self) -> list[str]:
-        """Where each seed misses the pattern: a1 collisions >= 2 and topples >= 6; a2, a3,
-        a4 no collisions; a3, a4 no topples; every trial of a2..a4 finished; mean control
-        time of a2 and a3 below a1's, a3 within 15 % of a2, a4 within 20 % of a3."""
+        """Where each seed misses the pattern of issue 14 (Table 2 within two of the paper's
+        counts, Fig. 10's finding): a1 collisions 1-4 and topples 5-9 of 10 operators; a2 no
+        collision and 3-7 topples; a3 and a4 neither; every a2-a4 trial finished; a1 longer
+        than a2 for >= 80 % of operators and its mean >= 1.2 × a2's; a3 1.00-1.10 × a2."""
         out: list[str] = []
         for s in self.seeds:
             r = {c: self.row(s, c) for c in CONDITIONS}
-            if r["a1"].collided < 2:
-                out.append(f"seed {s}: a1 {r['a1'].collided} operators collided (< 2)")
-            if r["a1"].toppled < 6:
-                out.append(f"seed {s}: a1 {r['a1'].toppled} operators toppled (< 6)")
+            n = r["a1"].operators
+            scale = n / 10.0  # the paper's counts are of ten operators
+            a1, a2 = r["a1"], r["a2"]
+            if not 1 * scale <= a1.collided <= 4 * scale:
+                out.append(f"seed {s}: a1 {a1.collided} operators collided (not 1-4 of 10)")
+            if not 5 * scale <= a1.toppled <= 9 * scale:
+                out.append(f"seed {s}: a1 {a1.toppled} operators toppled (not 5-9 of 10)")
+            if not 3 * scale <= a2.toppled <= 7 * scale:
+                out.append(f"seed {s}: a2 {a2.toppled} operators toppled (not 3-7 of 10)")
             avoiding: tuple[Condition, ...] = ("a2", "a3", "a4")
             for c in avoiding:
                 if r[c].collided:
@@ -100,17 +106,28 @@ class StudyTable:
             for c in avoiding[1:]:
                 if r[c].toppled:
                     out.append(f"seed {s}: {c} {r[c].toppled} operators toppled")
-            t = {c: r[c].mean_time for c in CONDITIONS}
-            t1, t2, t3, t4 = t["a1"], t["a2"], t["a3"], t["a4"]
-            if t1 is None or t2 is None or t3 is None or t4 is None:
-                out.append(f"seed {s}: a condition has no finished trial")
-                continue
-            if not (t2 < t1 and t3 < t1):
-                out.append(f"seed {s}: a2/a3 not faster than a1 ({t1:.1f}, {t2:.1f}, {t3:.1f} s)")
-            if abs(t3 - t2) > 0.15 * t2:
-                out.append(f"seed {s}: a3 {t3:.1f} s not within 15 % of a2 {t2:.1f} s")
-            if abs(t4 - t3) > 0.20 * t3:
-                out.append(f"seed {s}: a4 {t4:.1f} s not within 20 % of a3 {t3:.1f} s")
+            out.extend(self._fig10_failures(s, r))
+        return out
+
+    def _fig10_failures(self, s: int, r: dict[Condition, ConditionRow]) -> list[str]:
+        out: list[str] = []
+        n = r["a1"].operators
+        a1, a2 = r["a1"], r["a2"]
+        times = {
+            c: {t.operator: t.time for t in self.trials if t.seed == s and t.condition == c}
+            for c in CONDITIONS
+        }
+        both = [o for o in times["a1"] if times["a1"][o] is not None and times["a2"].get(o)]
+        longer = sum(times["a1"][o] > times["a2"][o] for o in both)  # type: ignore[operator]
+        if longer < 0.8 * n:
+            out.append(f"seed {s}: a1 longer than a2 for {longer} of {n} operators (< 80 %)")
+        t1, t2, t3 = a1.mean_time, a2.mean_time, r["a3"].mean_time
+        if t1 is None or t2 is None or t3 is None:
+            return [*out, f"seed {s}: a condition has no finished trial"]
+        if t1 < 1.2 * t2:
+            out.append(f"seed {s}: mean a1 {t1:.1f} s < 1.2 × a2 {t2:.1f} s")
+        if not 1.0 * t2 <= t3 <= 1.1 * t2:
+            out.append(f"seed {s}: mean a3 {t3:.1f} s not 1.00-1.10 × a2 {t2:.1f} s")
         return out
 
     def format(self, per_trial: bool = False) -> str:

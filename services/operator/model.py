@@ -10,7 +10,11 @@ the robot has not moved for a while though it wants to go (in a2-a4 the avoidanc
 it), it pushes both sticks straight ahead until the robot gets going. Remnant noise and
 mistakes (jabs, late turns, hard stops, over-corrections) are drawn at construction from
 each robot's own generator, keyed by (seed, profile number), so a robot's sticks depend
-only on its own seed, profile and truth.
+only on its own seed, profile and truth (and the condition it is told).
+
+What it keeps itself depends on what the robot does for it (reliance.py): the walls it
+still watches cap its speed by the room it has, the cup it still carries limits how fast
+it speeds up, and the share of the task it carries scales its remnant and how often it errs.
 """
 
 from __future__ import annotations
@@ -25,7 +29,9 @@ from scipy.signal import lfilter
 
 from schemas.config import Config
 from schemas.course import Course
+from schemas.messages import Condition
 from services.operator.profiles import OperatorError, OperatorProfile
+from services.operator.reliance import Reliance
 from services.operator.track import FloatArray, Track, clearance, ray_distance
 
 BoolArray = npt.NDArray[np.bool_]
@@ -105,11 +111,20 @@ class OperatorBatch:
         course: Course,
         cfg: Config,
         seeds: Sequence[int],
+        conditions: Sequence[Condition] | None = None,
     ) -> None:
         if len(profiles) == 0:
             raise OperatorError("operator batch: no profiles")
         if len(seeds) != len(profiles):
             raise OperatorError(f"operator batch: {len(profiles)} profiles but {len(seeds)} seeds")
+        # The condition each operator is told: unknown, it relies on nothing (a1).
+        told: list[Condition] = (
+            list(conditions) if conditions is not None else ["a1"] * len(profiles)
+        )
+        if len(told) != len(profiles):
+            raise OperatorError(
+                f"operator batch: {len(profiles)} profiles but {len(told)} conditions"
+            )
         self.profiles = tuple(profiles)
         self.seeds = tuple(int(s) for s in seeds)
         B = len(profiles)
@@ -118,6 +133,8 @@ class OperatorBatch:
         self.track = Track.from_points(course.centreline)
         self.segs = course.segments
         self.radius = cfg.robot.body_radius
+        # It watches the whole robot: the body and, where they can touch, the wheels.
+        self.wheel_circle = cfg.robot.wheel_circle if cfg.robot.footprint == "body+wheels" else 0.0
         self.c_v = cfg.reference.c_v
         self.c_phi = cfg.reference.c_phi
         self.half_track = cfg.robot.half_track
@@ -148,13 +165,21 @@ class OperatorBatch:
 
         self.n_steps = math.ceil(course.time_limit / self.dt) + 1
         self._draw()
+        self.reliance = Reliance(told, p)
+        self.v_want = np.zeros(B)  # m/s: the speed it lets itself want, ramped up with care
 
+        self._start(B)
+
+    def _start(self, B: int) -> None:
+        """The driver's state before its first step."""
+        p = self.p
         self.history = _History(B, math.ceil(p["delay"].max() / self.dt) + 4)
         self.t_prev = math.nan
         self.progress = np.full(B, np.nan)  # m along the centreline (as perceived)
         self.lag_l = np.zeros(B)
         self.lag_r = np.zeros(B)
-        self.onset = np.full((B, len(self.bend_s)), np.nan)  # s: when a late bend came up
+        self.onset = np.full((B, len(self.bend_s)), np.nan)  # s: when a bend came up
+        self.late_now = np.zeros((B, len(self.bend_s)), dtype=np.bool_)  # noticed late
         self.hard_until = np.full(B, -np.inf)
         self.hard_dir = np.ones(B)
         self.hard_prev = np.zeros(B, dtype=bool)
@@ -177,11 +202,19 @@ class OperatorBatch:
         return grid, np.array(rows)
 
     def _draw(self) -> None:
-        """Every robot's noise and mistake schedule, from its own generator in a fixed order."""
+        """Every robot's noise and mistake schedule, from its own generator in a fixed order.
+
+        A late turn and a jab each come with a uniform draw that the workload gates when it
+        comes up (below prob × workload, resp. workload, it happens); at workload 1 (a1)
+        the schedule is the profile's whole one.
+        """
         B, N, dt = self.B, self.n_steps, self.dt
+        J = len(self.bend_s)
         self.noise = np.zeros((2, B, N))
         self.jab = np.full((2, B, N), np.nan)  # stick override while a jab lasts
-        self.late = np.zeros((B, len(self.bend_s)))  # s: extra delay of each bend's onset
+        self.jab_u = np.zeros((B, N))  # the gate of the jab under way (0: none gated out)
+        self.late = np.zeros((B, J))  # s: extra delay of each bend's onset, if late
+        self.late_u = np.ones((B, J))
         self.hard_u = np.zeros((B, EVENT_DRAWS))
         self.over_u = np.zeros((B, EVENT_DRAWS))
         for b, prof in enumerate(self.profiles):
@@ -198,6 +231,7 @@ class OperatorBatch:
             kind = rng.random(n_jabs)
             length = rng.uniform(0.5, 1.5, n_jabs) * prof.jab_duration
             which = rng.integers(0, 3, n_jabs)  # 0 both, 1 left, 2 right
+            spans: list[tuple[int, int]] = []
             if prof.jab_rate > 0.0:
                 starts = np.cumsum(gaps) / prof.jab_rate
                 for t0, k, ln, wh in zip(starts, kind, length, which, strict=True):
@@ -205,15 +239,19 @@ class OperatorBatch:
                     if i0 >= N:
                         break
                     i1 = min(N, i0 + max(1, round(ln / dt)))
+                    spans.append((i0, i1))
                     level = -prof.jab_size if k < prof.jab_reverse else prof.jab_size
                     for side in (0, 1):
                         if wh == 0 or wh == side + 1:
                             self.jab[side, b, i0:i1] = level
-            late = rng.random(len(self.bend_s)) < prof.late_turn_prob
-            how = rng.uniform(0.5, 1.0, len(self.bend_s)) * prof.late_turn_delay
-            self.late[b] = np.where(late, how, 0.0)
+            self.late_u[b] = rng.random(J)
+            how = rng.uniform(0.5, 1.0, J) * prof.late_turn_delay
+            self.late[b] = how
             self.hard_u[b] = rng.random(EVENT_DRAWS)
             self.over_u[b] = rng.random(EVENT_DRAWS)
+            # Drawn last, so that everything above is the schedule it was without them.
+            for (i0, i1), u in zip(spans, rng.random(len(spans)), strict=True):
+                self.jab_u[b, i0:i1] = u
 
     # PLR0915: one straight-line vectorized tick, stage after stage; left for its owner to split.
     def step(  # noqa: PLR0915
@@ -257,12 +295,16 @@ class OperatorBatch:
         self.progress = s
         look = p["look_ahead"] + p["look_ahead_time"] * np.abs(vs)
 
+        load = self.reliance.workload()
         # Late turns: a late bend stays unseen for its extra delay after it comes up.
         s_cut = np.full(self.B, np.inf)
         for j, sv in enumerate(self.bend_s):
             came = np.isnan(self.onset[:, j]) & (s + look >= sv)
             self.onset[:, j] = np.where(came, t, self.onset[:, j])
-            late = self.late[:, j] > 0.0
+            # Whether it is noticed late is settled when it comes up, by the workload then.
+            missed = self.late_u[:, j] < p["late_turn_prob"] * load
+            self.late_now[:, j] = np.where(came, missed, self.late_now[:, j])
+            late = self.late_now[:, j]
             seen = ~late | (t >= self.onset[:, j] + self.late[:, j])  # nan onset: not seen
             hidden = ~seen & (sv > s - PROGRESS_WINDOW)
             s_cut = np.where(hidden & (sv < s_cut), sv, s_cut)
@@ -271,6 +313,13 @@ class OperatorBatch:
         v_allow = self._bend_speed(s, s_cut)
         v_end = np.sqrt(2.0 * p["decel"] * np.maximum(self.track.length - s, 0.0))
         v_des = np.minimum(p["preferred_speed"], np.minimum(v_allow, v_end))
+        # What it still keeps itself: the walls cap its speed by the room it has, the cup
+        # how fast it lets that speed rise (reliance.py).
+        room = self._room(xy, ph)
+        v_des = np.minimum(v_des, self.reliance.wall_speed(room))
+        rise = self.v_want + self.reliance.speed_up() * dt
+        self.v_want = np.where(v_des > self.v_want, np.minimum(v_des, rise), v_des)
+        v_des = self.v_want
 
         # Pure pursuit on the path as perceived (straight on past an unseen bend).
         s_t = s + look
@@ -299,7 +348,8 @@ class OperatorBatch:
         omega_des = steer * 2.0 * np.sin(alpha) / dist * np.maximum(v_cmd, TURN_SPEED)
 
         # Touching a wall: back off for a moment, then go on shaken (slower) for a while.
-        stuck = clearance(xy, self.segs, self.radius) < STUCK_CLEARANCE
+        stuck = room < STUCK_CLEARANCE
+        self.reliance.update(dt, vs, stuck)
         start_backup = stuck & (t >= self.backup_until + REFRACTORY)
         self.backup_until = np.where(start_backup, t + p["backup_time"], self.backup_until)
         self.shaken_until = np.where(
@@ -319,7 +369,10 @@ class OperatorBatch:
         rise = alarm & ~self.hard_prev & (t >= self.hard_until + REFRACTORY)
         self.hard_prev = alarm
         u = self.hard_u[np.arange(self.B), np.minimum(self.hard_n, EVENT_DRAWS - 1)]
-        go = rise & (u < p["hard_stop_prob"])
+        # Slamming the brakes is a mistake like the others: likelier the more it carries;
+        # and a wall it has handed to the robot is no reason for it (reliance.py).
+        fear = np.where(fast, load, self.reliance.carried("walls"))
+        go = rise & (u < p["hard_stop_prob"] * fear)
         self.hard_n = self.hard_n + rise
         self.hard_until = np.where(go, t + p["hard_stop_duration"], self.hard_until)
         self.hard_dir = np.where(go, np.where(vs >= 0.0, 1.0, -1.0), self.hard_dir)
@@ -357,10 +410,12 @@ class OperatorBatch:
         self.lag_l = self.lag_l + a * (cmd_l - self.lag_l)
         self.lag_r = self.lag_r + a * (cmd_r - self.lag_r)
         k = min(max(round(t / self.dt), 0), self.n_steps - 1)
-        left = self.lag_l + self.noise[0, :, k]
-        right = self.lag_r + self.noise[1, :, k]
-        left = np.where(np.isnan(self.jab[0, :, k]), left, self.jab[0, :, k])
-        right = np.where(np.isnan(self.jab[1, :, k]), right, self.jab[1, :, k])
+        # The remnant and the jabs shrink with the share of the task it carries.
+        left = self.lag_l + load * self.noise[0, :, k]
+        right = self.lag_r + load * self.noise[1, :, k]
+        jabs = self.jab_u[:, k] < load
+        left = np.where(np.isnan(self.jab[0, :, k]) | ~jabs, left, self.jab[0, :, k])
+        right = np.where(np.isnan(self.jab[1, :, k]) | ~jabs, right, self.jab[1, :, k])
         stopping = t < self.hard_until
         slam = -p["hard_stop_level"] * self.hard_dir
         left = np.where(stopping, slam, left)
@@ -369,6 +424,15 @@ class OperatorBatch:
         self.v_des = v_cmd
         self.omega_des = omega_des
         return _stick(left), _stick(right)
+
+    def _room(self, xy: FloatArray, ph: FloatArray) -> FloatArray:
+        """Distance (m) from the robot's outline, where it sees it, to the nearest wall."""
+        room = clearance(xy, self.segs, self.radius)
+        if self.wheel_circle > 0.0:
+            off = self.half_track * np.stack([-np.sin(ph), np.cos(ph)], axis=1)
+            for side in (off, -off):
+                room = np.minimum(room, clearance(xy + side, self.segs, self.wheel_circle))
+        return room
 
     def _bend_speed(self, s: FloatArray, s_cut: FloatArray) -> FloatArray:
         """The highest speed from which each robot can still slow, at its planning

@@ -70,6 +70,13 @@ class OperatorProfile:
     stall_time: float = 1.0  # s: wanting to go, robot still this long: it pushes ahead
     push_time: float = 3.0  # s: it pushes both sticks straight ahead at most this long
     push_level: float = 1.0  # stick: how far it pushes them
+    # reliance on the assistance (services/operator/reliance.py)
+    wall_time: float = 0.5  # s: keeping off the walls itself, it dares clearance / this
+    wall_creep: float = 0.1  # m/s: ... plus this, the speed it creeps at however close
+    care_accel: float = 0.8  # m/s²: keeping the cup upright itself, it speeds up at most so
+    trust_prior: float = 0.6  # 0..1: reliance on an assistance it is told of, at the start
+    trust_rate: float = 0.1  # 1/s: uneventful driving with it raises reliance this fast
+    trust_loss: float = 0.5  # 0..1: share of its reliance on wall keeping lost at a touch
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -83,6 +90,8 @@ class OperatorProfile:
             "jab_reverse",
             "shaken_speed",
             "push_level",
+            "trust_prior",
+            "trust_loss",
         )
         prob = ("late_turn_prob", "hard_stop_prob", "overcorrect_prob")
         for name in (*unit, *prob, "jab_size", "hard_stop_level"):
@@ -94,11 +103,14 @@ class OperatorProfile:
             "delay", "lag", "remnant_tau", "preferred_speed", "look_ahead", "preview",
             "bend_window", "decel", "jab_duration", "belief_cv", "belief_cphi", "belief_force",
             "hard_stop_duration", "overcorrect_duration", "backup_time", "shaken_time",
-            "stall_time", "push_time",
+            "stall_time", "push_time", "wall_time", "care_accel",
         )  # fmt: skip
         for name in positive:
             if getattr(self, name) <= 0.0:
                 raise OperatorError(f"operator profile {self.number}: {name} must be positive")
+        for name in ("wall_creep", "trust_rate"):
+            if getattr(self, name) < 0.0:
+                raise OperatorError(f"operator profile {self.number}: {name} must be >= 0")
         if self.max_deflection <= 0.0:
             raise OperatorError(f"operator profile {self.number}: max_deflection must be > 0")
 
@@ -137,6 +149,24 @@ _COLUMNS = (
     "overcorrect_prob",
 )  # fmt: skip
 
+# Reliance (services/operator/reliance.py). Columns: wall_time (s), care_accel (m/s²),
+# trust_prior, trust_rate (1/s). Careful drivers give themselves more time beside a wall and
+# rely less on what they are told; bold ones the reverse (propensity to trust varies between
+# people far more than with skill: Lee & See 2004).
+_RELIANCE: dict[int, tuple[float, float, float, float]] = {
+    1: (0.90, 0.8, 0.40, 0.08),
+    2: (0.80, 0.9, 0.35, 0.08),
+    3: (0.60, 1.2, 0.60, 0.10),
+    4: (0.80, 1.0, 0.40, 0.06),
+    5: (0.55, 1.3, 0.60, 0.10),
+    6: (0.45, 1.5, 0.70, 0.12),
+    7: (0.60, 1.2, 0.50, 0.08),
+    8: (0.45, 1.8, 0.75, 0.12),
+    9: (0.50, 1.6, 0.60, 0.10),
+    10: (0.40, 2.0, 0.80, 0.15),
+}
+_RELIANCE_COLUMNS = ("wall_time", "care_accel", "trust_prior", "trust_rate")
+
 NUMBERS = tuple(sorted(_TABLE))
 
 
@@ -145,4 +175,5 @@ def profile(n: int) -> OperatorProfile:
     if isinstance(n, bool) or not isinstance(n, int) or n not in _TABLE:
         raise OperatorError(f"operator: no profile {n!r}; profiles are {NUMBERS[0]}..{NUMBERS[-1]}")
     values = dict(zip(_COLUMNS, _TABLE[n], strict=True))
+    values.update(zip(_RELIANCE_COLUMNS, _RELIANCE[n], strict=True))
     return OperatorProfile(number=n, **values)

@@ -16,7 +16,7 @@ from pydantic import BaseModel, ConfigDict
 
 from schemas.config import Config
 from schemas.course import Course, load_course
-from schemas.messages import RUN_ENDS, ClockTick, RunEvent, StickInput, TruthState
+from schemas.messages import RUN_ENDS, ClockTick, Condition, RunEvent, StickInput, TruthState
 from services.lockstep_clock import LockstepError, LockstepFollower
 from services.operator.batch import Operators, operator_number
 from services.runner import Node, Rate, StopFlag, TopicPublisher
@@ -33,6 +33,7 @@ class StickSettings(BaseModel):
     source: str = "operator:1"  # operator[:N] | script:FILE | keyboard | gamepad[:DEVICE] | run
     course: str = "corridor"  # what a synthetic operator drives, unless a run start says
     seed: int = 0
+    condition: Condition = "a3"  # what a synthetic operator is told, unless a run start says
 
 
 def open_source(spec: str) -> StickSource:
@@ -137,7 +138,7 @@ class StickService:
         for src in self._sources.values():
             src.close()
         self._sources.clear()
-        rows: list[tuple[int, int, list[int]]] = []
+        rows: list[tuple[int, int, list[int], Condition]] = []
         course: Course | None = None
         for i, r in enumerate(self._robots.values()):
             if r.spec == "run":
@@ -149,10 +150,10 @@ class StickService:
                 continue
             if spec is not None:
                 course = spec.course
-                rows.append((i, n, spec.seed_for("operator")))
+                rows.append((i, n, spec.seed_for("operator"), spec.condition))
             else:
                 course = course or load_course(self.s.course, self.cfg.robot.body_radius)
-                rows.append((i, n, [self.s.seed, n, 2]))
+                rows.append((i, n, [self.s.seed, n, 2], self.s.condition))
         self._operators = Operators(self.cfg, course, rows) if rows and course else None
         self._dirty = False
 

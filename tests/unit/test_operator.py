@@ -21,6 +21,9 @@ CORRIDOR = load_course("corridor")
 DT = CFG.timing.stick_period
 QUIET = {"remnant": 0.0, "jab_rate": 0.0, "late_turn_prob": 0.0, "hard_stop_prob": 0.0,
          "overcorrect_prob": 0.0}  # fmt: skip
+# Keeping the walls and the cup itself costs it no speed (reliance.py), so a test of another
+# part of the driver sees that part alone.
+UNBURDENED = {"wall_time": 1e-9, "care_accel": 1e9}
 
 
 # --- centreline geometry ----------------------------------------------------------------
@@ -213,14 +216,15 @@ def test_a_step_in_what_it_sees_shows_in_the_sticks_only_after_the_delay() -> No
     first = round((t_step + prof.delay) / DT)
     assert np.array_equal(l0[:first], l1[:first])
     assert np.array_equal(r0[:first], r1[:first])
-    assert l1[first, 0] > l0[first, 0]  # it steers right, back to the centreline
-    assert r1[first, 0] < r0[first, 0]
+    # It steers right, back to the centreline (nearer the wall it also slows: both sticks
+    # drop, so the turn is in their difference).
+    assert l1[first, 0] - r1[first, 0] > l0[first, 0] - r0[first, 0]
 
 
 @pytest.mark.parametrize("lag", [0.1, 0.25])
 def test_hands_follow_a_constant_wish_with_the_first_order_lag(lag: float) -> None:
     # A robot that never moves would make it push ahead after stall_time: not in this test.
-    prof = profile(1).with_(lag=lag, stall_time=10.0, **QUIET)
+    prof = profile(1).with_(lag=lag, stall_time=10.0, **QUIET, **UNBURDENED)
     K = 300
     still = np.zeros((K, 5, 1))  # at the start, at rest, looking down the corridor
     left, right = open_loop(OperatorBatch([prof], CORRIDOR, CFG, [0]), still)
@@ -302,7 +306,7 @@ def test_a_late_turn_starts_the_turn_late() -> None:
         assert turning.any()
         return float(np.argmax(turning) * DT)
 
-    base = profile(1).with_(**QUIET)
+    base = profile(1).with_(**QUIET, **UNBURDENED)
     late = base.with_(late_turn_prob=1.0, late_turn_delay=1.0)
     drawn = float(OperatorBatch([late], ELBOW, CFG, [2]).late[0, 0])  # s, from its schedule
     assert 0.5 <= drawn <= 1.0
@@ -310,7 +314,7 @@ def test_a_late_turn_starts_the_turn_late() -> None:
 
 
 def test_a_robot_that_does_not_move_is_pushed_straight_ahead_after_the_stall_time() -> None:
-    prof = profile(1).with_(**QUIET)
+    prof = profile(1).with_(**QUIET, **UNBURDENED)
     K = round((prof.stall_time + 1.0) / DT)
     still = np.zeros((K, 5, 1))  # it wants to go, the robot stays put
     left, right = open_loop(OperatorBatch([prof], CORRIDOR, CFG, [0]), still)
@@ -328,7 +332,7 @@ def test_a_robot_that_does_not_move_is_pushed_straight_ahead_after_the_stall_tim
 
 
 def test_after_touching_a_wall_it_backs_off_then_drives_on_slower() -> None:
-    prof = profile(1).with_(**QUIET)
+    prof = profile(1).with_(**QUIET, **UNBURDENED)
     t_touch = 0.5
     K = round((t_touch + prof.delay + prof.backup_time + 0.5) / DT)  # within its refractory
     # Cruising at 0.3 m/s on the centreline; from t_touch the body is 1 cm from the left wall.
