@@ -46,6 +46,22 @@ class RobotParams(_Section):
         """m: radius of the circle that holds a tyre seen from above (2 R_w by its width)."""
         return math.hypot(self.wheel_radius, self.wheel_width / 2.0)
 
+    @property
+    def half_width(self) -> float:
+        """m: how far the outline reaches sideways from the centre (body, or the tyres'
+        circles at ±L with the wheels in the footprint: 0.2007 m by default)."""
+        if self.footprint == "body+wheels":
+            return max(self.body_radius, self.half_track + self.wheel_circle)
+        return self.body_radius
+
+    @property
+    def side_reach(self) -> float:
+        """m: the robot's real half width, to the tyres' outer edge, L + width/2 (0.18 m by
+        default; the tyres' circles overstate it by 2 cm), or R without the wheels."""
+        if self.footprint == "body+wheels":
+            return max(self.body_radius, self.half_track + self.wheel_width / 2.0)
+        return self.body_radius
+
 
 class ReferenceParams(_Section):
     """Reference model: Eq. (3)-(5), (16)-(20) and a4's governor."""
@@ -61,7 +77,10 @@ class ReferenceParams(_Section):
     sensor_angles_deg: tuple[float, ...] = (40.0, 70.0)
     stick_force: Pos = 8.0  # N of u_l / u_r at full stick: full sticks accelerate 2.96 m/s²
     governor_margin: NonNeg = 0.03  # m: a4 stops at least this short of what it measures
-    governor_gain: Pos = 40.0  # N per m/s of speed above a4's limit
+    governor_gain: Pos = 400.0  # N per m/s of speed above a4's limit
+    # m: a4 counts what lies ahead within the robot's real half width (`side_reach`) plus
+    # this of its line of travel: a passage as wide as the robot plus 2 x 3 cm passes.
+    governor_side_margin: NonNeg = 0.03
 
     @model_validator(mode="after")
     def _angles(self) -> ReferenceParams:

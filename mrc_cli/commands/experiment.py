@@ -55,7 +55,11 @@ def experiment(
     ] = None,
     config: ConfigOpt = None,
     force: Annotated[
-        bool, typer.Option("--force", help="run even if Eq. (15) fails for the course")
+        bool,
+        typer.Option(
+            "--force",
+            help="run even if Eq. (15) fails for the course or a condition cannot pass it",
+        ),
     ] = False,
     fig10: Annotated[
         Path | None,
@@ -101,8 +105,14 @@ def experiment(
     if people and not realtime:
         raise fail(f"--operators {people[0]}: a person's trials run in real time: add --realtime")
     from services.controller.guard import check_eq15
+    from services.controller.passability import refuse
 
-    check_eq15(cfg, load_course(course, cfg.robot.body_radius), force=force)
+    track = load_course(course, cfg.robot.body_radius)
+    check_eq15(cfg, track, force=force)
+    # Before anything starts: a condition that cannot leave the start line would only time out.
+    forced = [
+        v for v in refuse(cfg, track, conds, str(course_path(course)), force) if not v.passable
+    ]
     text = course_path(course).read_text(encoding="utf-8")
     name = Path(course).stem if course.endswith((".yaml", ".yml", ".json", ".toml")) else course
     # Lockstep: one round for every trial, as a tick costs a round trip whatever it carries.
@@ -114,6 +124,8 @@ def experiment(
     study_dir = new_study_dir(out)
     console = Console(stderr=True)
     console.print(f"study folder {study_dir}")
+    for v in forced:
+        console.print(f"[yellow]running anyway (--force): {v.describe()}", markup=True)
     with Progress(
         TextColumn("{task.description}"),
         BarColumn(),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from typing import Annotated
 
 import typer
@@ -91,11 +92,18 @@ def controller(
     course: Annotated[
         str,
         typer.Option(
-            "--course", envvar="MRC_COURSE", help="course whose corridor Eq. (15) is checked on"
+            "--course",
+            envvar="MRC_COURSE",
+            help="course checked before running: Eq. (15) in its corridor, and whether "
+            "--condition can pass it (see `mrc course check`)",
         ),
     ] = "corridor",
     force: Annotated[
-        bool, typer.Option("--force", help="run even if Eq. (15) fails for the course")
+        bool,
+        typer.Option(
+            "--force",
+            help="run even if Eq. (15) fails for the course or the condition cannot pass it",
+        ),
     ] = False,
     lockstep: LockstepOpt = False,
     await_runs: AwaitOpt = False,
@@ -107,20 +115,30 @@ def controller(
     verbose: VerboseOpt = False,
 ) -> None:
     """Run the reference model and wheel servo: stick, encoders, IR in; motor out."""
-    from schemas.course import load_course
+    from schemas.course import course_path, load_course
     from schemas.errors import ConfigError
     from schemas.messages import CONDITIONS
     from services.controller.guard import check_eq15
     from services.controller.node import ControllerService, ControllerSettings
+    from services.controller.passability import refuse
 
     setup_logging(verbose)
     cfg = load_config(config)
-    check_eq15(cfg, load_course(course, cfg.robot.body_radius), force=force)
     if condition not in CONDITIONS:
         raise ConfigError(
             "--condition", condition, f"unknown condition (use {', '.join(CONDITIONS)})"
         )
     cond: Condition = condition
+    track = load_course(course, cfg.robot.body_radius)
+    check_eq15(cfg, track, force=force)
+    # With --await-runs each robot's condition comes with its run: whoever starts the runs
+    # checks those (as `mrc experiment` does); --condition never acts.
+    checked = [] if await_runs else [cond]
+    for v in refuse(cfg, track, checked, str(course_path(course)), force=force):
+        if not v.passable:
+            logging.getLogger("mrc.controller").warning(
+                "running anyway (--force): %s", v.describe()
+            )
     robots = _robots(robot)
     g = group or robots[0]
     svc = ControllerService(

@@ -29,16 +29,33 @@ def stability(
     speed: Annotated[
         float | None, typer.Option("--speed", help="v0, m/s (default: top speed 2·u_max/C_v)")
     ] = None,
+    course: Annotated[
+        str,
+        typer.Option("--course", help="course whose passability per condition is summed up too"),
+    ] = "corridor",
     as_json: Annotated[bool, typer.Option("--json", help="print the report as JSON")] = False,
 ) -> None:
-    """Characteristic polynomial (Eq. 13), its roots, and which of Eq. (14)/(15) hold."""
+    """Characteristic polynomial (Eq. 13), its roots, and which of Eq. (14)/(15) hold; and
+    whether each condition can pass the course (as `mrc course check`)."""
+    from dataclasses import asdict
+
+    from schemas.course import load_course
+    from schemas.messages import CONDITIONS
+    from services.controller.passability import check_all, summary
+
     cfg = load_config(config)
     v0 = speed if speed is not None else 2.0 * cfg.reference.stick_force / cfg.reference.c_v
     report = analyse(cfg, half_width, v0)
+    verdicts = check_all(cfg, load_course(course, cfg.robot.body_radius), CONDITIONS)
     if as_json:
-        typer.echo(json.dumps(report.as_dict(), indent=2))
+        data = report.as_dict()
+        data["passability"] = {v.condition: asdict(v) for v in verdicts}
+        typer.echo(json.dumps(data, indent=2))
         return
     _print(report)
+    typer.echo("passability (full sticks along the centreline to the goal line):")
+    for line in summary(verdicts):
+        typer.echo(f"  {line}")
 
 
 def _print(r: StabilityReport) -> None:

@@ -14,11 +14,12 @@ from matplotlib.patches import Patch, Polygon
 
 from schemas.config import Config
 from schemas.errors import LogError
-from services.analysis.table import TITLES, Study, operator_name
+from services.analysis.table import STALLED, TIMED_OUT, TITLES, Study, operator_name
 from services.analysis.trial import Trial, column
 from services.safety.rules import Occurrence
 
 COLOURS = {"a1": "#7f7f7f", "a2": "#1f77b4", "a3": "#2ca02c", "a4": "#9467bd"}
+LEGEND_ROW = 0.09  # of Fig. 10's tallest bar: the height one legend row takes above it
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -31,12 +32,29 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def fig10(study: Study, path: Path) -> Path:
-    """Grouped bars of control time (s): operators × conditions; DNF as hatched bars."""
+def unfinished_mark(study: Study, op: str, cond: str) -> tuple[str, float] | None:
+    """S, T or ST and the longest duration (s) of the cell's stalled / timed-out trials;
+    None when it has none."""
+    mine = [r.metrics for r in study.rows if r.operator == op and r.condition == cond]
+    lost = [mt for mt in mine if mt.outcome in ("stalled", "timed_out")]
+    if not lost:
+        return None
+    letters = (STALLED if any(mt.outcome == "stalled" for mt in lost) else "") + (
+        TIMED_OUT if any(mt.outcome == "timed_out" for mt in lost) else ""
+    )
+    return letters, max(mt.duration for mt in lost)
+
+
+def fig10_figure(study: Study) -> Figure:
+    """Grouped bars of control time (s): operators × conditions. A cell's stalled / timed-out
+    trials add a dotted bar at their duration lettered S / T; a cell whose trials all
+    collided short of the goal gets a hatched DNF bar above the rest."""
     fig = Figure(figsize=(max(6.0, 0.9 * len(study.operators) + 2.0), 4.0))
     ax = fig.add_subplot()
-    times = [c.control_time for c in study.cells.values() if c.control_time is not None]
-    dnf_height = 1.1 * max(times) if times else 1.0
+    marks = {k: unfinished_mark(study, *k) for k in study.cells}
+    heights = [c.control_time for c in study.cells.values() if c.control_time is not None]
+    heights += [mk[1] for mk in marks.values() if mk is not None]
+    dnf_height = 1.1 * max(heights) if heights else 1.0
     k = max(len(study.conditions), 1)
     width = 0.8 / k
     x = np.arange(len(study.operators), dtype=np.float64)
@@ -46,22 +64,39 @@ def fig10(study: Study, path: Path) -> Path:
             cell = study.cells.get((op, cond))
             if cell is None:
                 continue
+            mark = marks[(op, cond)]
             if cell.control_time is not None:
                 ax.bar(offs[i], cell.control_time, width, color=COLOURS[cond])
-            else:
+            if mark is not None:
+                letters, duration = mark
+                ax.bar(offs[i], duration, width, fill=False, hatch="..",
+                       edgecolor=COLOURS[cond])  # fmt: skip
+                top = max(duration, cell.control_time or 0.0)
+                ax.text(offs[i], top, letters, ha="center", va="bottom", fontsize=8,
+                        fontweight="bold")  # fmt: skip
+            elif cell.control_time is None:
                 ax.bar(offs[i], dnf_height, width, fill=False, hatch="//",
                        edgecolor=COLOURS[cond])  # fmt: skip
                 ax.text(offs[i], dnf_height, "DNF", ha="center", va="bottom", fontsize=7)
     handles = [Patch(color=COLOURS[c], label=TITLES[c]) for c in study.conditions]
-    handles.append(Patch(fill=False, hatch="//", label="did not finish"))
+    handles.append(Patch(fill=False, hatch="//", label="did not finish (collided)"))
+    if any(mk is not None for mk in marks.values()):
+        label = f"{STALLED}: stalled, {TIMED_OUT}: timed out (at its duration)"
+        handles.append(Patch(fill=False, hatch="..", label=label))
     ax.legend(handles=handles, fontsize=8, loc="upper right")
     ax.set_xticks(x, [operator_name(op) for op in study.operators])
     ax.set_xlabel("Operator")
     ax.set_ylabel("Control time [s]")
-    ax.set_ylim(0.0, dnf_height * 1.25)
+    # Headroom for the legend's rows, so it does not cover the tallest bars or their letters.
+    ax.set_ylim(0.0, dnf_height * (1.15 + LEGEND_ROW * len(handles)))
     ax.set_title("Fig. 10. Required time to pass through the course")
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
+
+
+def fig10(study: Study, path: Path) -> Path:
+    """Fig. 10 (fig10_figure) as a PNG at `path`."""
+    return _save(fig10_figure(study), path)
 
 
 def _at(t: npt.NDArray[np.float64], values: npt.NDArray[np.float64], when: float) -> float:

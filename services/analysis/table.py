@@ -16,7 +16,7 @@ from rich.table import Table
 
 from schemas.errors import LogError
 from schemas.messages import CONDITIONS, Condition
-from services.analysis.metrics import TrialMetrics, trial_metrics
+from services.analysis.metrics import OUTCOMES, STALL_TIME, Outcome, TrialMetrics, trial_metrics
 from services.analysis.stats import PairedTest, mean_sd, paired_wilcoxon
 from services.analysis.trial import Trial, load_trial
 from services.experiment.folder import study_folder, trial_files
@@ -25,6 +25,14 @@ from services.recorder.routing import ROLLING_PREFIX
 Format = Literal["text", "md", "csv", "json"]
 FORMATS: tuple[Format, ...] = ("text", "md", "csv", "json")
 NO, YES, NONE = "○", "×", "–"
+# Appended to both marks of a cell where a trial stalled / timed out (no collision, no goal),
+# so that its ○ ○ does not read as a clean pass.
+STALLED, TIMED_OUT = "S", "T"
+LEGEND = (
+    f"{NO}: did not occur, {YES}: occurred, {NONE}: no trial; "
+    f"{STALLED}: stalled (no progress for {STALL_TIME:g} s while driving forward), "
+    f"{TIMED_OUT}: timed out (neither finished nor stalled)"
+)
 TITLES: dict[str, str] = {
     "a1": "(a1) Manual control",
     "a2": "(a2) Obstacle avoidance",
@@ -36,6 +44,7 @@ RECORD_FIELDS = (
     "collisions", "finished", "control_time", "min_clearance", "peak_accel_ratio",
     "stick_reversals", "duration", "undecodable", "kind", "practice",
     "peak_horizontal_accel_ratio", "wheel_clearance_left", "wheel_clearance_right",
+    "outcome", "stall_s", "stall_t",
 )  # fmt: skip
 PERSON = "participant:"  # the operator of a person's trial: participant:ID
 KINDS = ("all", "people", "synthetic")
@@ -76,18 +85,26 @@ def row_of(trial: Trial, metrics: TrialMetrics) -> TrialRow:
 
 @dataclass(frozen=True)
 class Cell:
-    """Table 2 cell pair of one operator and condition (× if any of its trials had it)."""
+    """Table 2 cell pair of one operator and condition (× if any of its trials had it).
+
+    finished: trials that reached the goal (collided or not), the n of control_time;
+    stalled / timed_out: trials of those outcomes."""
 
     trials: int
     collision: bool
     tumble: bool
     finished: int
     control_time: float | None  # s, mean over the finished trials
+    stalled: int = 0
+    timed_out: int = 0
 
 
 @dataclass(frozen=True)
 class ConditionSummary:
-    """Counts of trials with each occurrence, finishers, and control time mean ± sd (s)."""
+    """Counts of trials with each occurrence, finishers, and control time mean ± sd (s).
+
+    finished: trials that reached the goal (collided or not), the n of the mean; outcomes:
+    trials of each of OUTCOMES (they add up to `trials`)."""
 
     condition: Condition
     trials: int
@@ -97,6 +114,7 @@ class ConditionSummary:
     finished: int
     mean_time: float | None
     sd_time: float | None
+    outcomes: Mapping[Outcome, int] = field(default_factory=lambda: dict.fromkeys(OUTCOMES, 0))
 
 
 @dataclass(frozen=True)
@@ -135,6 +153,8 @@ def build_study(rows: Iterable[TrialRow], bad: Sequence[tuple[str, str]] = ()) -
                 tumble=any(mt.tumble for mt in mine),
                 finished=len(times),
                 control_time=mean_sd(times)[0],
+                stalled=sum(mt.outcome == "stalled" for mt in mine),
+                timed_out=sum(mt.outcome == "timed_out" for mt in mine),
             )
     summaries = []
     for cond in conditions:
@@ -151,6 +171,7 @@ def build_study(rows: Iterable[TrialRow], bad: Sequence[tuple[str, str]] = ()) -
                 finished=len(times),
                 mean_time=mean,
                 sd_time=sd,
+                outcomes=outcome_counts(mine),
             )
         )
     tests = []
@@ -160,6 +181,14 @@ def build_study(rows: Iterable[TrialRow], bad: Sequence[tuple[str, str]] = ()) -
                 paired_wilcoxon(a, b, _times(cells, operators, a), _times(cells, operators, b))
             )
     return Study(rows, operators, conditions, cells, tuple(summaries), tuple(tests), tuple(bad))
+
+
+def outcome_counts(metrics: Iterable[TrialMetrics]) -> dict[Outcome, int]:
+    """How many of `metrics` had each of OUTCOMES, in that order."""
+    counts = dict.fromkeys(OUTCOMES, 0)
+    for mt in metrics:
+        counts[mt.outcome] += 1
+    return counts
 
 
 def _times(
@@ -182,6 +211,13 @@ def _mark(flag: bool) -> str:
     return YES if flag else NO
 
 
+def cell_marks(cell: Cell) -> list[str]:
+    """The collision and tumble marks of a cell, each followed by S / T when any of its
+    trials stalled / timed out."""
+    tail = (STALLED if cell.stalled else "") + (TIMED_OUT if cell.timed_out else "")
+    return [_mark(cell.collision) + tail, _mark(cell.tumble) + tail]
+
+
 def table2_rows(study: Study) -> list[list[str]]:
     """Table 2 body: operator, then collision and tumble marks per condition."""
     out = []
@@ -189,7 +225,7 @@ def table2_rows(study: Study) -> list[list[str]]:
         line = [operator_name(op)]
         for cond in study.conditions:
             cell = study.cells.get((op, cond))
-            line += [NONE, NONE] if cell is None else [_mark(cell.collision), _mark(cell.tumble)]
+            line += [NONE, NONE] if cell is None else cell_marks(cell)
         out.append(line)
     return out
 
@@ -209,7 +245,11 @@ def _test_text(t: PairedTest) -> str:
     return f"{head}, W = {t.statistic:g}, p = {t.p:.4g}{med}"
 
 
-SUMMARY_HEAD = ("condition", "trials", "collisions", "tumbles", "slips", "finished", "control time")
+# "reached goal": the trials behind the control time, collided ones too.
+SUMMARY_HEAD = (
+    "condition", "trials", "collisions", "tumbles", "slips", "reached goal", "control time",
+)  # fmt: skip
+OUTCOME_HEAD = ("condition", "trials", "finished", "collided", "stalled", "timed out")
 
 
 def _summary_cells(s: ConditionSummary) -> list[str]:
@@ -224,12 +264,30 @@ def _summary_cells(s: ConditionSummary) -> list[str]:
     ]
 
 
+def _outcome_cells(s: ConditionSummary) -> list[str]:
+    return [TITLES[s.condition], str(s.trials), *(str(s.outcomes[o]) for o in OUTCOMES)]
+
+
+def _text_table(title: str, head: Sequence[str], rows: Iterable[Sequence[str]]) -> Table:
+    out = Table(title=title)
+    for i, name in enumerate(head):
+        out.add_column(name, justify="left" if i == 0 else "right")
+    for line in rows:
+        out.add_row(*line)
+    return out
+
+
+def _md_table(head: Sequence[str], rows: Iterable[Sequence[str]]) -> list[str]:
+    lines = [_md_row(head), _md_row(["---"] + ["---:"] * (len(head) - 1))]
+    return lines + [_md_row(line) for line in rows]
+
+
 def render_text(study: Study, width: int = 120) -> str:
     """rich tables, as plain text."""
     buf = io.StringIO()
     console = Console(file=buf, width=width, color_system=None, force_terminal=False)
     t2 = Table(title="Table 2. Collision and tumble per operator and condition",
-               caption=f"{NO}: did not occur, {YES}: occurred, {NONE}: no trial")  # fmt: skip
+               caption=LEGEND)  # fmt: skip
     t2.add_column("Operator", justify="right")
     for cond in study.conditions:
         t2.add_column(f"{TITLES[cond]}\nCollision", justify="center")
@@ -237,12 +295,10 @@ def render_text(study: Study, width: int = 120) -> str:
     for line in table2_rows(study):
         t2.add_row(*line)
     console.print(t2)
-    summ = Table(title="Per condition")
-    for i, head in enumerate(SUMMARY_HEAD):
-        summ.add_column(head, justify="left" if i == 0 else "right")
-    for s in study.summaries:
-        summ.add_row(*_summary_cells(s))
-    console.print(summ)
+    console.print(_text_table("Per condition", SUMMARY_HEAD, map(_summary_cells, study.summaries)))
+    console.print(
+        _text_table("Outcome per condition", OUTCOME_HEAD, map(_outcome_cells, study.summaries))
+    )
     console.print("Wilcoxon signed-rank, control time paired by operator:")
     for t in study.tests:
         console.print(f"  {_test_text(t)}")
@@ -264,13 +320,14 @@ def render_markdown(study: Study) -> str:
     lines += [_md_row(line) for line in table2_rows(study)]
     lines += [
         "",
-        f"{NO}: did not occur, {YES}: occurred, {NONE}: no trial",
+        LEGEND,
         "",
         "## Per condition",
         "",
     ]
-    lines += [_md_row(SUMMARY_HEAD), _md_row(["---"] + ["---:"] * (len(SUMMARY_HEAD) - 1))]
-    lines += [_md_row(_summary_cells(s)) for s in study.summaries]
+    lines += _md_table(SUMMARY_HEAD, map(_summary_cells, study.summaries))
+    lines += ["", "## Outcome per condition", ""]
+    lines += _md_table(OUTCOME_HEAD, map(_outcome_cells, study.summaries))
     lines += ["", "## Wilcoxon signed-rank (control time, paired by operator)", ""]
     lines += [f"- {_test_text(t)}" for t in study.tests]
     if study.bad:
@@ -307,6 +364,8 @@ def summary_data(study: Study) -> dict[str, Any]:
             "trials": cell.trials,
             "finished": cell.finished,
             "control_time": cell.control_time,
+            "stalled": cell.stalled,
+            "timed_out": cell.timed_out,
         }
     return {
         "operators": list(study.operators),
@@ -321,6 +380,7 @@ def summary_data(study: Study) -> dict[str, Any]:
                 "finished": s.finished,
                 "mean_control_time": s.mean_time,
                 "sd_control_time": s.sd_time,
+                "outcomes": dict(s.outcomes),
             }
             for s in study.summaries
         },

@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from schemas.config import Config
+from services.controller.memory import PointMemory
 from services.controller.odometry import OdomParams, OdomState, odom_step
 from services.controller.reference import (
     Modes,
@@ -51,6 +52,9 @@ def _rows(mask: BoolArray, new: S, old: S) -> S:
     out = {}
     for f in dataclasses.fields(new):
         a, b = getattr(new, f.name), getattr(old, f.name)
+        if a is None or b is None:  # an optional part one of them has not got yet
+            out[f.name] = a if b is None else b
+            continue
         m = mask.reshape((-1,) + (1,) * (np.ndim(a) - 1))
         out[f.name] = np.where(m, a, b)
     return dataclasses.replace(new, **out)
@@ -93,6 +97,15 @@ class ControllerBatch:
         self.odom = OdomState.start(self.b, start[:, 0], start[:, 1], start[:, 2])
         # Steps each robot has had with real counts (capped at 2: only the first two matter).
         self.readings = np.zeros(self.b, dtype=np.int64)
+        # a4's memory of what it saw, for its turning guard; only when a robot runs a4.
+        self.memory = (
+            PointMemory(self.ref_params, np.flatnonzero(self.modes.governor), self.b)
+            if self.modes.governor.any()
+            else None
+        )
+        # m: how far each robot's outline has moved (|v| + L|ω|, odometry): a4's memory
+        # forgets by motion.
+        self.motion = np.zeros(self.b)
 
     def step(
         self,
@@ -131,8 +144,14 @@ class ControllerBatch:
             second &= ok
         if second.any():
             ref, servo = self._take_over(second, counts, odom, dt)
+        bounds = gaps = None
+        if self.memory is not None:
+            step = (np.abs(odom.v) + self.ref_params.half_track * np.abs(odom.omega)) * dt
+            self.motion = self.motion + np.nan_to_num(step)
+            self.memory.update(self.motion, ranges, odom.x, odom.y, odom.phi)
+            bounds, gaps = self.memory.bounds, self.memory.gaps
         ref, out = reference_step(
-            self.ref_params, modes, ref, sticks[:, 0], sticks[:, 1], ranges, dt
+            self.ref_params, modes, ref, sticks[:, 0], sticks[:, 1], ranges, dt, bounds, gaps
         )
         servo, torque = servo_step(self.servo_params, servo, out, counts, dt)
         if ok is None or ok.all():

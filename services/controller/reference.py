@@ -33,6 +33,21 @@ BoolArray = npt.NDArray[np.bool_]
 GOVERNOR_DECEL_FRACTION = 0.8
 # m/s: width of the softplus that turns overspeed into governor force (smooth, no switch).
 GOVERNOR_WIDTH = 0.02
+# m: a4 asks for the room to turn on the spot in front of what it closes on (the tyres sweep
+# a circle of the outline's half width, 9 cm beyond the nose), phased in over this much of
+# the approach from the sensing edge, so that a point first seen there changes nothing.
+PIVOT_RAMP = 0.12
+# a4's limit speed moves by at most this times v̇max per second: a reading that comes a scan
+# closer than the last (16 ms of travel) would otherwise step the governor's force by
+# ~14 N; the robot cannot slow faster than v̇max anyway, and at 2.5 v̇max a 3.5 cm/s step is
+# taken in 5 ms (5 mm of travel).
+LIMIT_RATE = 2.5
+# rad/s²: a4 plans to stop turning at this angular deceleration before a tyre would sweep
+# into a point it sees (the reference's own free decay, C_φ/I = 54 /s, is far quicker).
+SWEEP_DECEL = 10.0
+# m: a4 keeps the tyres' circles this far from what they would sweep into; the sensors
+# sample a wall at points several cm apart, and the margin covers the wall between them.
+SWEEP_MARGIN = 0.025
 
 
 @dataclass(frozen=True)
@@ -59,6 +74,8 @@ class RefParams:
     governor_decel: float  # m/s², the deceleration a4 plans its stops with
     governor_width: float  # m/s, softplus width
     layout: SensorLayout
+    half_width: float = 0.11  # m: how far the outline reaches sideways (tyres' circles)
+    band: float = 0.21  # m: a4 counts what lies ahead within this of its line of travel
 
     @classmethod
     def from_config(cls, cfg: Config) -> RefParams:
@@ -84,6 +101,8 @@ class RefParams:
             governor_decel=GOVERNOR_DECEL_FRACTION * cfg.accel_limit,
             governor_width=GOVERNOR_WIDTH,
             layout=sensor_layout(cfg),
+            half_width=cfg.robot.half_width,
+            band=cfg.robot.side_reach + r.governor_side_margin,
         )
 
     @cached_property
@@ -101,6 +120,18 @@ class RefParams:
         reach = (self.body_radius + self.range_max) * self.sensor_cos - self.body_radius
         half = 2 * self.layout.m
         return float(reach[:half].max()), float(reach[half:].max())
+
+    @cached_property
+    def sensor_xy(self) -> tuple[FloatArray, FloatArray]:
+        """Unit ray direction (cos θ_i, sin θ_i) of each sensor in the robot frame, (4m,) each;
+        a reading d sits at (R + d) times it (the rays start on the body, radially)."""
+        return np.cos(self.layout.angles), np.sin(self.layout.angles)
+
+    @property
+    def wheel_circle_reach(self) -> tuple[float, float]:
+        """(L, tyre circle radius + SWEEP_MARGIN) for a4's turning guard, m."""
+        wc = max(self.half_width - self.half_track, 0.0)
+        return self.half_track, wc + SWEEP_MARGIN
 
     @cached_property
     def range_memo(self) -> _RangeMemo:
@@ -147,6 +178,11 @@ class RefState:
 
     v: FloatArray
     omega: FloatArray
+    # a4: the readings of each robot's last scan (B, 4m) and how far it has moved along
+    # its axis since (B,) m, so that its room shrinks with the motion between scans.
+    scan: FloatArray | None = None
+    travelled: FloatArray | None = None
+    v_limit: FloatArray | None = None  # a4: the governor's limit speed at the last step, m/s
 
     @classmethod
     def zeros(cls, b: int) -> RefState:
@@ -221,8 +257,8 @@ class _Ranges:
     seen: BoolArray  # (B, 4m)
     quarter_inv: FloatArray  # (B, 4)
     quarter_min: FloatArray  # (B, 4)
-    short_front: FloatArray | None  # (B,) for the governor, computed when first needed
-    short_rear: FloatArray | None
+    room_front: FloatArray | None  # (B,) for the governor, computed when first needed
+    room_rear: FloatArray | None
 
 
 class _RangeMemo:
@@ -250,27 +286,57 @@ def _ranges(p: RefParams, ranges: FloatArray) -> _Ranges:
         seen=seen,
         quarter_inv=inv.reshape(b, 4, m).sum(axis=2),
         quarter_min=np.fmin.reduce(r.reshape(b, 4, m), axis=2),
-        short_front=None,
-        short_rear=None,
+        room_front=None,
+        room_rear=None,
     )
     memo.key, memo.value = key, out
     return out
 
 
-def _shortfall(p: RefParams, rg: _Ranges) -> tuple[FloatArray, FloatArray]:
-    """Per robot, the largest amount by which an active reading of the front (rear) half
-    falls short of range_max, projected on the travel direction (see `_governor`)."""
-    if rg.short_front is None or rg.short_rear is None:
-        r, seen = rg.r, rg.seen
-        half = 2 * p.layout.m
-        short = np.where(seen, p.range_max - np.minimum(np.where(seen, r, 0.0), p.range_max), 0.0)
-        short = short * p.sensor_cos
+def path_gaps(
+    p: RefParams, x: FloatArray, y: FloatArray, known: BoolArray
+) -> tuple[FloatArray, FloatArray]:
+    """a4's room ahead and behind (m, (B,) each; inf where nothing) from points (B, K) at
+    (x, y) in the robot frame: how far the nose (R from the centre) can travel straight
+    before it reaches the nearest point on its path, less the room to turn on the spot.
+
+    On the path: ahead of the axle (behind it, for reversing) and within the outline's half
+    width of the line of travel (the body and the tyres, which sit behind the nose: a flat
+    nose at R is conservative for them), or within `p.band` of it and still ahead of the
+    nose (the margin, for steering errors; a point of the margin beside the robot is being
+    passed). A wall beside the path, as in a passage the robot fits through, does not count:
+    it is not what the robot closes on. Before what it closes on it keeps the room to turn
+    on the spot (the tyres' circles reach half_width from the centre, 9 cm beyond the nose),
+    asked for gradually over PIVOT_RAMP from the sensing edge, so that a point first seen
+    at range_max gives no less room than nothing did.
+    """
+    side = np.abs(y)
+    pivot = max(p.half_width + SWEEP_MARGIN - p.body_radius, 0.0)
+    out = []
+    for sign, edge in ((1.0, p.sensing_edge[0]), (-1.0, p.sensing_edge[1])):
+        along = sign * x
+        ahead = along - p.body_radius  # beyond the nose along travel
+        on_path = (
+            known & (along >= 0.0) & ((side <= p.half_width) | ((side <= p.band) & (ahead > 0.0)))
+        )
+        extra = pivot * _clip((edge - ahead) / PIVOT_RAMP, 0.0, 1.0)
+        gap = np.where(on_path, ahead - extra, np.inf)
+        out.append(gap.min(axis=1, initial=np.inf))
+    return out[0], out[1]
+
+
+def _band_room(p: RefParams, rg: _Ranges) -> tuple[FloatArray, FloatArray]:
+    """`path_gaps` of this scan's readings, once per scan."""
+    if rg.room_front is None or rg.room_rear is None:
+        cx, cy = p.sensor_xy
+        reach = p.body_radius + np.where(rg.seen, rg.r, 0.0)  # (B, 4m), from the centre
+        front, rear = path_gaps(p, reach * cx, reach * cy, rg.seen)
         # Filled in once per scan (the memo keeps this object while the scan lasts).
-        object.__setattr__(rg, "short_front", short[:, :half].max(axis=1))
-        object.__setattr__(rg, "short_rear", short[:, half:].max(axis=1))
-    assert rg.short_front is not None
-    assert rg.short_rear is not None
-    return rg.short_front, rg.short_rear
+        object.__setattr__(rg, "room_front", front)
+        object.__setattr__(rg, "room_rear", rear)
+    assert rg.room_front is not None
+    assert rg.room_rear is not None
+    return rg.room_front, rg.room_rear
 
 
 def reference_step(
@@ -281,11 +347,15 @@ def reference_step(
     stick_r: FloatArray,
     ranges: FloatArray,
     dt: float,
+    turn_bounds: tuple[FloatArray, FloatArray] | None = None,
+    remembered: tuple[FloatArray, FloatArray] | None = None,
 ) -> tuple[RefState, RefOutput]:
     """Advance the reference model by dt (s).
 
     stick_l, stick_r: (B,) deflections in [-1, 1]; ranges: (B, 4m) in the layout's order,
-    NaN = nothing in range.
+    NaN = nothing in range; turn_bounds: a4's (low, high) bounds on ω, rad/s (B,) each;
+    remembered: a4's room ahead and behind (m, (B,) each) from the points it remembers, as
+    of the last scan (memory.py).
     """
     v = state.v
     w = state.omega
@@ -311,23 +381,16 @@ def reference_step(
     avoid = modes.avoidance
     # Eq. (3) steering, times the sign of travel so that it turns away in reverse too.
     steer = np.where(avoid, s * p.alpha * (inv_r - inv_l), 0.0)
-    # Eq. (4) brake, a magnitude opposing travel.
-    brake = np.where(avoid, p.beta * (inv_l + inv_r), 0.0)
+    # Eq. (4) brake, a magnitude opposing travel; a4 has its governor in its place.
+    brake = np.where(avoid & ~modes.governor, p.beta * (inv_l + inv_r), 0.0)
+    scan, moved, v_limit = state.scan, state.travelled, state.v_limit
     if _count(modes.governor):
-        front, rear = _shortfall(p, rg)
-        force_gov = _governor(p, v, front, rear, fwd)
+        force_gov, scan, moved, v_limit = _a4_governor(p, state, rg, ranges, remembered, v, fwd, dt)
         gov = np.where(modes.governor & (s != 0.0), force_gov, 0.0)
     else:
         gov = np.zeros_like(v)
 
-    # At rest the brake and governor can at most cancel the drive toward the obstacle.
-    at_rest = v == 0.0
-    if _count(at_rest):  # moving robots have cap = inf: scale 1
-        dis = brake + gov
-        cap = np.where(at_rest, np.abs(u), np.inf)
-        scale = np.where(dis > cap, cap / np.where(dis > 0.0, dis, 1.0), 1.0)
-        brake = brake * scale
-        gov = gov * scale
+    brake, gov = _at_rest(v, u, brake, gov)
     forcing = u - s * (brake + gov)  # held over the step
 
     force = forcing - p.c_v * v  # F of Eq. (4), incl. −C_v v
@@ -340,6 +403,8 @@ def reference_step(
     w_inf = torque / p.c_phi
     w_new = w_inf + (w - w_inf) * math.exp(-p.c_phi * dt / p.inertia)
     w_new = _turn_cap(p, modes, v_new, w_new)
+    if turn_bounds is not None:  # a4's turning guard (memory.py)
+        w_new = np.where(modes.governor, _clip(w_new, *turn_bounds), w_new)
 
     turn = p.half_track * w_new
     wheel_l = (v_new - turn) / p.wheel_radius
@@ -364,7 +429,9 @@ def reference_step(
         wheel_l=wheel_l,
         wheel_r=wheel_r,
     )
-    return RefState(v=v_new, omega=w_new), out
+    if moved is not None:
+        moved = moved + 0.5 * (v + v_new) * dt
+    return RefState(v=v_new, omega=w_new, scan=scan, travelled=moved, v_limit=v_limit), out
 
 
 # a4: the share of v̇max a turn's centripetal acceleration may take; v̇ keeps the rest,
@@ -393,24 +460,113 @@ def _turn_cap(p: RefParams, modes: Modes, v: FloatArray, w: FloatArray) -> Float
     return out
 
 
-def _governor(
-    p: RefParams, v: FloatArray, short_front: FloatArray, short_rear: FloatArray, fwd: BoolArray
-) -> FloatArray:
-    """a4's force (N, >= 0): softplus of the speed above what can still stop in time.
+def _at_rest(
+    v: FloatArray, u: FloatArray, brake: FloatArray, gov: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """At rest the brake and governor can at most cancel the drive toward the obstacle."""
+    at_rest = v == 0.0
+    if not _count(at_rest):  # moving robots have cap = inf: scale 1
+        return brake, gov
+    dis = brake + gov
+    cap = np.where(at_rest, np.abs(u), np.inf)
+    scale = np.where(dis > cap, cap / np.where(dis > 0.0, dis, 1.0), 1.0)
+    return brake * scale, gov * scale
 
-    Room ahead = the sensing edge along travel (farthest-reaching active sensor,
-    (R + range_max)|cos θ| − R) less the largest amount by which an active reading falls
-    short of range_max, projected on the travel direction (`_shortfall`). A reading
-    appearing at range_max therefore changes nothing (no jump), and a wall straight across
-    is measured exactly by the sensor nearest the travel direction.
-    """
+
+def _a4_governor(
+    p: RefParams,
+    state: RefState,
+    rg: _Ranges,
+    ranges: FloatArray,
+    remembered: tuple[FloatArray, FloatArray] | None,
+    v: FloatArray,
+    fwd: BoolArray,
+    dt: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """a4's governor force (N) and the state it carries: this scan, the distance moved
+    since it (m) and the limit speed (m/s)."""
+    front, rear = _band_room(p, rg)
+    # Dead reckoning between scans: the room shrinks by what the robot has moved (what it
+    # remembers is looked at again every few mm of motion: memory.py).
+    r = np.asarray(ranges, dtype=np.float64)
+    scan, moved = state.scan, state.travelled
+    fresh = (
+        np.ones(len(v), dtype=np.bool_)
+        if scan is None or moved is None or scan.shape != r.shape
+        else ~((scan == r) | (np.isnan(scan) & np.isnan(r))).all(axis=1)
+    )
+    moved = np.where(fresh, 0.0, moved if moved is not None else 0.0)
     edge_front, edge_rear = p.sensing_edge
-    room = np.where(fwd, edge_front - short_front, edge_rear - short_rear)
+    front = np.minimum(front - moved, edge_front)
+    rear = np.minimum(rear + moved, edge_rear)
+    if remembered is not None:
+        front, rear = np.minimum(front, remembered[0]), np.minimum(rear, remembered[1])
+    force, v_limit = _governor(p, v, front, rear, fwd, state.v_limit, dt)
+    return force, r, moved, v_limit
+
+
+def _governor(
+    p: RefParams,
+    v: FloatArray,
+    room_front: FloatArray,
+    room_rear: FloatArray,
+    fwd: BoolArray,
+    last: FloatArray | None,
+    dt: float,
+) -> tuple[FloatArray, FloatArray]:
+    """a4's force (N, >= 0) and limit speed (m/s): softplus of the speed above what can still
+    stop, at the planned deceleration, within the room along travel less the margin
+    (`_band_room`); the limit moves at most LIMIT_RATE v̇max per second."""
+    room = np.where(fwd, room_front, room_rear)
     v_lim = governor_limit(p, room - p.governor_margin)
+    if last is not None:
+        step = LIMIT_RATE * p.accel_limit * dt
+        v_lim = _clip(v_lim, last - step, last + step)
     width = p.governor_width
-    over = (np.abs(v) - v_lim) / width
+    # At the limit speed the force already matches full sticks, so that no drive creeps
+    # on where the limit is 0 (a softplus alone would leave a few cm/s).
+    hold = math.log(math.expm1(2.0 * p.stick_force / (p.governor_gain * width)))
+    over = (np.abs(v) - v_lim) / width + hold
     out: FloatArray = p.governor_gain * width * np.logaddexp(0.0, over)
-    return out
+    return out, v_lim
+
+
+def sweep_bounds(
+    p: RefParams, rho: FloatArray, theta: FloatArray, known: BoolArray
+) -> tuple[FloatArray, FloatArray]:
+    """a4's bounds on ω (rad/s, (B,) each) from points at range `rho` (m) and bearing
+    `theta` (rad, robot frame), (B, K) each, where `known`.
+
+    Turning, each tyre's circle (centre L from the centre, radius wc + SWEEP_MARGIN) sweeps
+    a ring; a point in that ring leaves an angle each way before a tyre reaches it, and ω is
+    held to what can still stop within that angle at SWEEP_DECEL after the IR period's
+    delay. A point a tyre already covers leaves no room that way. Nothing in the ring: no
+    bound (±inf).
+    """
+    big_l, r = p.wheel_circle_reach
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = (big_l * big_l + rho * rho - r * r) / (2.0 * big_l * rho)
+    close = known & (c < 1.0)
+    delta = np.arccos(np.clip(np.where(close, c, 1.0), -1.0, 1.0))
+    two_pi, half = 2.0 * math.pi, 0.5 * math.pi
+    # Angle to turn before the left (+90°) or right (−90°) tyre comes within delta of θ.
+    ccw = np.minimum(np.mod(theta - delta - half, two_pi), np.mod(theta - delta + half, two_pi))
+    cw = np.minimum(np.mod(half - theta - delta, two_pi), np.mod(-half - theta - delta, two_pi))
+    on_l = np.abs(np.mod(theta - half + math.pi, two_pi) - math.pi) <= delta
+    on_r = np.abs(np.mod(theta + half + math.pi, two_pi) - math.pi) <= delta
+    stuck = on_l | on_r
+    ccw = np.where(close, np.where(stuck, 0.0, ccw), np.inf).min(axis=1, initial=np.inf)
+    cw = np.where(close, np.where(stuck, 0.0, cw), np.inf).min(axis=1, initial=np.inf)
+    a = SWEEP_DECEL
+    at = a * p.governor_lag
+
+    def cap(room: FloatArray) -> FloatArray:
+        finite = np.isfinite(room)
+        out = np.sqrt(at * at + 2.0 * a * np.where(finite, room, 0.0)) - at
+        res: FloatArray = np.where(finite, out, np.inf)
+        return res
+
+    return -cap(cw), cap(ccw)
 
 
 def _integrate_v(

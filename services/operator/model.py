@@ -192,6 +192,7 @@ class OperatorBatch:
         self.stall_since = np.zeros(B)
         self.anchor = np.full((3, B), np.nan)  # x, y, phi where it last saw the robot move
         self.push_until = np.full(B, -np.inf)
+        self.pushed = np.zeros(B, dtype=np.bool_)  # its last stall was answered by a push
         # What it wanted at the last step (for logs and tuning).
         self.v_des = np.zeros(B)
         self.omega_des = np.zeros(B)
@@ -396,7 +397,13 @@ class OperatorBatch:
         reset = moved | turned | ~wants
         self.anchor = np.where(reset, np.stack([xs, ys, ph]), self.anchor)
         self.stall_since = np.where(reset, t, self.stall_since)
-        start_push = (t - self.stall_since >= p["stall_time"]) & (t >= self.push_until)
+        stalled = (t - self.stall_since >= p["stall_time"]) & (t >= self.push_until)
+        # A push that did not get it going is followed by backing off and trying again.
+        retreat = stalled & self.pushed
+        start_push = stalled & ~self.pushed
+        self.pushed = np.where(reset, False, np.where(stalled, ~self.pushed, self.pushed))
+        self.backup_until = np.where(retreat, t + p["backup_time"], self.backup_until)
+        self.stall_since = np.where(retreat, t + p["backup_time"], self.stall_since)
         self.push_until = np.where(start_push, t + p["push_time"], self.push_until)
         self.stall_since = np.where(start_push, t + p["push_time"], self.stall_since)
         # ... until the robot gets going: then it drives as usual again.

@@ -14,7 +14,8 @@ from typer.testing import CliRunner
 
 from mrc_cli import commands  # noqa: F401  (registers the commands)
 from mrc_cli.app import app
-from tests.support.logs import GOAL_X, PAPER_PATTERN, study, truncate
+from services.analysis.metrics import PROGRESS_DT
+from tests.support.logs import GOAL_X, PAPER_PATTERN, SyntheticTrial, study, truncate, write_trial
 from tests.support.procs import MRC
 
 runner = CliRunner()
@@ -69,6 +70,28 @@ def test_text_and_md(logs: Path) -> None:
     md = runner.invoke(app, ["report", str(logs), "-f", "md"])
     assert md.exit_code == 0
     assert "| 3 | × | × | ○ | × | ○ | ○ |" in md.stdout
+
+
+def test_a_stalled_trial_is_marked_s_and_stalled_in_json(tmp_path: Path) -> None:
+    # Operator 7's a2 trial is held 1 m from the start against forward sticks to the end.
+    done = SyntheticTrial("7", "a1", duration=GOAL_X + 0.5)
+    held = SyntheticTrial("7", "a2", stop_x=1.0, duration=12.0)
+    for s in (done, held):
+        write_trial(tmp_path / f"{s.run_id}.mcap", s)
+    text = runner.invoke(app, ["report", str(tmp_path)])
+    assert text.exit_code == 0, text.output
+    (line,) = [ln for ln in text.stdout.splitlines() if ln.startswith("│") and " 7 │" in ln]
+    assert [c.strip() for c in line.split("│")[1:-1]] == ["7", "○", "○", "○S", "○S"]
+    assert "S: stalled" in text.stdout
+    fig = tmp_path / "fig10.png"
+    js = runner.invoke(app, ["report", str(tmp_path), "-f", "json", "--fig10", str(fig)])
+    assert js.exit_code == 0, js.output
+    got = {t["condition"]: t for t in json.loads(js.stdout)["trials"]}
+    assert (got["a1"]["outcome"], got["a1"]["stall_t"]) == ("finished", None)
+    assert got["a2"]["outcome"] == "stalled"
+    assert got["a2"]["stall_t"] == pytest.approx(1.0, abs=PROGRESS_DT)
+    assert got["a2"]["stall_s"] == pytest.approx(1.0, abs=0.05)
+    assert_png(fig)
 
 
 def test_bad_file_fails_naming_it_unless_skipped(logs: Path, tmp_path: Path) -> None:

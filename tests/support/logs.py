@@ -52,6 +52,8 @@ class SyntheticTrial:
     topple_at: float | None = None  # toppled from here; |a| = 4 m/s² for the 50 ms before
     slips: tuple[tuple[float, float], ...] = ()  # [t0, t1): the object slides
     reversals: int = 0  # sign reversals of the forward stick command
+    stick: float = 0.8  # forward deflection of both sticks (signed by the reversals)
+    deadman: bool = True  # held throughout, or released throughout
     robot: str = "r1"
     seed: int = 0
     dense: bool = False  # also motor, encoders, clock at 1 kHz, as a real log has
@@ -108,8 +110,9 @@ def _messages(s: SyntheticTrial) -> list[tuple[float, str, m.Message]]:
         block = min(int(t / s.duration * blocks), blocks - 1)
         sign = 1.0 if block % 2 == 0 else -1.0
         # a wobble inside the ±0.2 dead band between blocks must not count as a reversal
-        val = 0.1 * sign if i % 50 == 25 else 0.8 * sign
-        out.append((t, "stick", m.StickInput(seq=i, t=t, left=val, right=val, source="script")))
+        val = 0.1 * sign if i % 50 == 25 else s.stick * sign
+        stick = m.StickInput(seq=i, t=t, left=val, right=val, deadman=s.deadman, source="script")
+        out.append((t, "stick", stick))
         u = val * s.config.reference.stick_force
         wheel = s.speed / s.config.robot.wheel_radius
         ref = m.ReferenceState(

@@ -344,11 +344,33 @@ def test_dead_end_full_sticks() -> None:
     assert hit_speed[2] > 0.8  # ... but reaches the wall at speed
     assert least[3] > 0.02  # a4 never touches the wall
     assert peak[3] <= P.accel_limit * (1 + 1e-6)
-    assert s.v[3] == 0.0  # and stands still in front of it, sticks still full
+    # ... and stands still in front of it, sticks still full (with most of the room to
+    # turn on the spot: from top speed the sensors see too little ahead for all of it).
+    assert abs(s.v[3]) < 1e-9
+    assert least[3] > 0.05
     assert 0.9 < top[3] < 1.2  # governed well below a3's 1.6 m/s
     # A felt limit, not a jolt: the governor moves by little per step (Eq. 4's brake jumps
     # by 2·13.5 N the moment the wall comes into range).
     assert gov_jump < 3.0
+
+
+@pytest.mark.parametrize("stick", [0.2, 0.35])
+def test_a4_stops_where_the_tyres_can_turn_round(stick: float) -> None:
+    """Driving at a wall at a moderate speed (0.32, 0.56 m/s), a4 stops with the centre at
+    least the tyres' reach (their circles, 0.2007 m) plus its margin from the wall, so it
+    can turn on the spot there; its turning guard has nothing in the tyres' ring."""
+    modes = condition_modes(["a4"])
+    s, x, wall, next_ir = RefState.zeros(1), np.zeros(1), 1.5, 0.0
+    ranges = nothing(1)
+    for k in range(8000):
+        if k * DT >= next_ir - 1e-12:
+            ranges = wall_ahead_ranges(wall - x)
+            next_ir += CFG.sensors.period
+        v0 = s.v
+        s, _ = reference_step(P, modes, s, one(stick), one(stick), ranges, DT)
+        x = x + 0.5 * (v0 + s.v) * DT
+    assert abs(s.v[0]) < 1e-9
+    assert wall - x[0] >= P.half_width + P.governor_margin - 1e-3
 
 
 def corridor_ranges(y: FloatArray, phi: FloatArray, half: float) -> FloatArray:

@@ -13,10 +13,13 @@ import scipy.stats
 
 from schemas.errors import LogError
 from schemas.messages import Condition
-from services.analysis.metrics import TrialMetrics
+from services.analysis.metrics import Outcome, TrialMetrics
 from services.analysis.stats import MIN_PAIRS, mean_sd, paired_wilcoxon
 from services.analysis.table import (
+    LEGEND,
     NO,
+    STALLED,
+    TIMED_OUT,
     YES,
     Study,
     TrialRow,
@@ -33,13 +36,23 @@ from tests.support.logs import GOAL_X, PAPER_PATTERN, study
 
 
 def metrics(
-    control_time: float | None, collision: bool = False, tumble: bool = False, slip: bool = False
+    control_time: float | None,
+    collision: bool = False,
+    tumble: bool = False,
+    slip: bool = False,
+    stalled: bool = False,
 ) -> TrialMetrics:
+    finished = control_time is not None
+    outcome: Outcome = (
+        "collided" if collision else "finished" if finished else
+        "stalled" if stalled else "timed_out"
+    )  # fmt: skip
     return TrialMetrics(
         collision=collision, tumble=tumble, slip=slip, tumble_onset=tumble,
-        collisions=int(collision), control_time=control_time, finished=control_time is not None,
+        collisions=int(collision), control_time=control_time, finished=finished,
         goal_t=control_time, min_clearance=0.1, peak_accel_ratio=0.5, stick_reversals=0,
-        duration=10.0, occurrences=(),
+        duration=10.0, occurrences=(), outcome=outcome,
+        stall_s=1.5 if stalled else None, stall_t=4.0 if stalled else None,
     )  # fmt: skip
 
 
@@ -116,7 +129,9 @@ def test_several_trials_in_a_cell_and_missing_cells() -> None:
     assert s.conditions == ("a1", "a4")
     cell = s.cells[("1", "a1")]
     assert (cell.trials, cell.collision, cell.tumble, cell.control_time) == (2, True, False, 12.0)
-    assert table2_rows(s) == [["1", YES, NO, NO, YES], ["2", "–", "–", NO, NO]]
+    # Operator 1's a4 trial neither finished nor stalled: its marks say it timed out.
+    late = [NO + TIMED_OUT, YES + TIMED_OUT]
+    assert table2_rows(s) == [["1", YES, NO, *late], ["2", "–", "–", NO, NO]]
     assert s.tests == ()  # a1 and a4 are not a pair
 
 
@@ -132,8 +147,13 @@ def test_renderers_parse_back(paper: Study) -> None:
     assert data["summary"]["table2"]["2"]["a2"] == {
         "collision": False, "tumble": False, "trials": 1, "finished": 1,
         "control_time": pytest.approx(GOAL_X / PAPER_PATTERN["2"]["a2"][0]),
+        "stalled": 0, "timed_out": 0,
     }  # fmt: skip
     assert data["summary"]["per_condition"]["a1"]["collisions"] == 2
+    assert data["summary"]["per_condition"]["a1"]["outcomes"] == {
+        "finished": 1, "collided": 2, "stalled": 0, "timed_out": 0,
+    }  # fmt: skip
+    assert {t["outcome"] for t in data["trials"]} == {"finished", "collided"}
     assert data["summary"]["tests"][0]["note"] == "n too small"
 
     rows = list(csv.DictReader(io.StringIO(render_csv(paper))))
@@ -149,6 +169,51 @@ def test_renderers_parse_back(paper: Study) -> None:
     text = render_text(paper)
     assert "Table 2" in text
     assert "a1 vs a2: n = 3, n too small" in text
+
+
+def test_stalled_and_timed_out_cells_are_marked_and_counted() -> None:
+    rows = [
+        row("1", "a1", 9.0),
+        row("1", "a2", None, stalled=True),
+        row("2", "a1", 8.0),
+        row("2", "a2", None),  # timed out
+        row("3", "a1", 7.0),
+        row("3", "a2", 11.0),
+        row("3", "a2", None, stalled=True),  # one of two trials stalled: still marked
+        row("4", "a2", None, collision=True, stalled=True),  # a collision outranks a stall
+    ]
+    s = build_study(rows)
+    s_marks, t_marks = [NO + STALLED] * 2, [NO + TIMED_OUT] * 2
+    assert table2_rows(s) == [
+        ["1", NO, NO, *s_marks],
+        ["2", NO, NO, *t_marks],
+        ["3", NO, NO, *s_marks],
+        ["4", "–", "–", YES, NO],
+    ]
+    a2 = s.summaries[1]
+    assert dict(a2.outcomes) == {"finished": 1, "collided": 1, "stalled": 2, "timed_out": 1}
+    assert (a2.trials, a2.finished, a2.mean_time) == (5, 1, 11.0)  # over finishers only
+    # Wilcoxon pairs stay over the operators who finished both (only 3 here).
+    assert s.tests[0].operators == ("3",)
+
+    text = render_text(s)
+    assert f"{NO}{STALLED}" in text
+    assert f"{NO}{TIMED_OUT}" in text
+    assert "S: stalled (no progress for 5 s while driving forward)" in " ".join(text.split())
+    md = render_markdown(s)
+    assert f"| 1 | {NO} | {NO} | {NO}{STALLED} | {NO}{STALLED} |" in md
+    assert LEGEND in md
+    assert "| (a2) Obstacle avoidance | 5 | 1 | 0 | 0 | 1 | 11.00 s |" in md  # reached goal: 1
+    assert "| (a2) Obstacle avoidance | 5 | 1 | 1 | 2 | 1 |" in md  # by outcome
+
+    data = json.loads(render_json(s))
+    first = data["trials"][1]
+    assert (first["outcome"], first["stall_s"], first["stall_t"]) == ("stalled", 1.5, 4.0)
+    assert data["summary"]["table2"]["3"]["a2"]["stalled"] == 1
+    assert data["summary"]["per_condition"]["a2"]["outcomes"]["timed_out"] == 1
+    by_id = {r["run_id"]: r for r in csv.DictReader(io.StringIO(render_csv(s)))}
+    assert (by_id["2-a2"]["outcome"], by_id["2-a2"]["stall_s"]) == ("timed_out", "")
+    assert (by_id["1-a2"]["outcome"], by_id["1-a2"]["stall_t"]) == ("stalled", "4.0")
 
 
 def test_unfinished_trial_is_null_in_json_and_empty_in_csv() -> None:

@@ -1,0 +1,98 @@
+"""a4's short memory of what the IR sensors saw, for its turning guard and its room ahead.
+
+The sensors look ahead and behind (±20°, ±50° from the line of travel), the tyres sit at
+±90°: turning on the spot, a tyre sweeps into a wall that no sensor sees at that moment,
+but that the front sensors swept over a moment before. So a4 keeps the points seen over
+the last MEMORY_PATH of its own motion in the odometry frame (as a costmap's obstacle
+layer does) and checks the tyres' sweep and its path against them. Forgetting goes by
+motion, not time: a robot that stands still does not drift, and what it saw stays true.
+Pure numpy; the batch owns the state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from services.controller.reference import RefParams, path_gaps, sweep_bounds
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+MEMORY_PATH = 1.0  # m of motion (|v| + L|ω| integrated): points seen longer ago are forgotten
+MEMORY_STEP = 0.01  # m of motion between two remembered scans (a robot at rest adds none)
+MEMORY_RADIUS = 0.45  # m: only points this near the centre when seen are kept
+MEMORY_EVAL = 0.005  # m of motion after which what it remembers is looked at again
+
+
+class PointMemory:
+    """The points B robots saw over their last MEMORY_PATH of motion, in the odometry frame."""
+
+    def __init__(self, p: RefParams, rows: IntArray, b: int) -> None:
+        self.p = p
+        self.rows = rows  # the robots (of b) that run a4
+        self.slots = math.ceil(MEMORY_PATH / MEMORY_STEP) + 2
+        n, k = p.layout.count, len(rows)
+        self.x = np.full((k, self.slots, n), np.nan)
+        self.y = np.full((k, self.slots, n), np.nan)
+        self.stamp = np.full((k, self.slots), -np.inf)  # the motion (m) when each was seen
+        self.head = np.full(k, -1, dtype=np.intp)
+        self.last = np.full(k, -np.inf)  # motion at the last scan remembered
+        self._key: bytes | None = None
+        self._evaluated = np.full(b, -np.inf)  # motion at the last evaluation
+        self.bounds = (np.full(b, -np.inf), np.full(b, np.inf))
+        self.gaps = (np.full(b, np.inf), np.full(b, np.inf))
+
+    def update(
+        self, motion: FloatArray, ranges: FloatArray, x: FloatArray, y: FloatArray, phi: FloatArray
+    ) -> None:
+        """Take a new scan (if `ranges` changed) seen from pose (x, y, phi) after `motion` m
+        of motion, and from everything remembered set `bounds`, a4's bounds on ω (rad/s,
+        (B,) each), and `gaps`, its room ahead and behind (m, `path_gaps`); between scans
+        they stay until the robot has moved MEMORY_EVAL."""
+        r = np.asarray(ranges, dtype=np.float64)
+        key = r.tobytes()
+        moved = motion[self.rows] - self._evaluated[self.rows] >= MEMORY_EVAL
+        if key == self._key and not moved.any():
+            return
+        self._key = key
+        self._evaluated[self.rows] = motion[self.rows]
+        p, i = self.p, self.rows
+        r, x, y, phi, motion = r[i], x[i], y[i], phi[i], motion[i]
+        cx, cy = p.sensor_xy
+        seen = np.isfinite(r)
+        reach = p.body_radius + np.where(seen, np.maximum(r, p.range_min), np.nan)
+        keep = seen & (reach <= MEMORY_RADIUS)
+        lx, ly = reach * cx, reach * cy  # robot frame, (k, 4m)
+        c, s = np.cos(phi)[:, None], np.sin(phi)[:, None]
+        add = np.flatnonzero(motion - self.last >= MEMORY_STEP)
+        if add.size:
+            self.head[add] = (self.head[add] + 1) % self.slots
+            h = self.head[add]
+            self.x[add, h] = np.where(keep, x[:, None] + c * lx - s * ly, np.nan)[add]
+            self.y[add, h] = np.where(keep, y[:, None] + s * lx + c * ly, np.nan)[add]
+            self.stamp[add, h] = motion[add]
+            self.last[add] = motion[add]
+        # What it remembers and what it sees now (a scan not kept still counts this once).
+        fresh = (self.stamp >= motion[:, None] - MEMORY_PATH)[:, :, None]
+        px = np.concatenate(
+            [np.where(fresh, self.x, np.nan).reshape(len(x), -1),
+             np.where(keep, x[:, None] + c * lx - s * ly, np.nan)], axis=1
+        )  # fmt: skip
+        py = np.concatenate(
+            [np.where(fresh, self.y, np.nan).reshape(len(x), -1),
+             np.where(keep, y[:, None] + s * lx + c * ly, np.nan)], axis=1
+        )  # fmt: skip
+        dx, dy = px - x[:, None], py - y[:, None]
+        known = np.isfinite(dx)
+        # Back to the robot frame now: range and bearing, and the coordinates along travel.
+        rho = np.where(known, np.hypot(dx, dy), np.inf)
+        theta = np.arctan2(dy, dx) - phi[:, None]
+        lo, hi = sweep_bounds(p, rho, np.where(known, theta, 0.0), known)
+        self.bounds[0][i], self.bounds[1][i] = lo, hi
+        rx = np.where(known, dx * c + dy * s, 0.0)
+        ry = np.where(known, -dx * s + dy * c, 0.0)
+        front, rear = path_gaps(p, rx, ry, known)
+        self.gaps[0][i], self.gaps[1][i] = front, rear
