@@ -23,6 +23,7 @@ from services.operator.batch import Operators, operator_number
 from services.simulator.carried_object import ObjectState
 from services.simulator.core import SimulatorBatch, TruthRows
 from services.simulator.plant import PlantState
+from services.stick.script import StickScript, load_script
 from services.trial import TrialSpec
 
 TruthSink = Callable[[int, float, TruthRows], None]
@@ -64,14 +65,20 @@ def run_inprocess(
     sim = SimulatorBatch(cfg, course, [s.seed_for("ir") for s in specs])
     start = (course.start.x, course.start.y, course.start.phi)
     ctrl = ControllerBatch(cfg, [s.condition for s in specs], [start] * b)
-    ops = Operators(
-        cfg,
-        course,
-        [
-            (i, n, s.seed_for("operator"), s.condition)
-            for i, (s, n) in enumerate(zip(specs, numbers, strict=True))
-        ],
+    synthetic = [i for i, n in enumerate(numbers) if n is not None]
+    ops = (
+        Operators(
+            cfg,
+            course,
+            [
+                (i, int(numbers[i] or 0), specs[i].seed_for("operator"), specs[i].condition)
+                for i in synthetic
+            ],
+        )
+        if synthetic
+        else None
     )
+    scripts = _scripts(specs, numbers)
     ending = _Ending([TrialOutcome(spec=s) for s in specs], course.time_limit, keep_truth)
     latch = _StickLatch(b, cfg.timing.stick_timeout)
 
@@ -99,22 +106,46 @@ def run_inprocess(
         if on_tick is not None:
             on_tick(k, t, sim.state, sim.obj, step)
         if k % stick_every == 0 and rows is not None:
-            obs = np.stack([rows.x, rows.y, rows.phi, rows.v, rows.omega], axis=1)
-            left, right = ops.step_arrays(t, obs)
-            latch.publish(t, np.stack([left, right], axis=1))
+            sticks = np.zeros((b, 2))
+            if ops is not None:
+                obs = np.stack([rows.x, rows.y, rows.phi, rows.v, rows.omega], axis=1)
+                left, right = ops.step_arrays(t, obs[synthetic])
+                sticks[synthetic, 0], sticks[synthetic, 1] = left, right
+            for i, src in scripts.items():
+                sample = src.read(t)  # released (deadman off): zero, as the controller does
+                if sample.deadman:
+                    sticks[i] = (sample.left, sample.right)
+            latch.publish(t, sticks)
         k += 1
     return ending.outcomes
 
 
-def _synthetic_operators(specs: Sequence[TrialSpec]) -> list[int]:
-    """The operators' numbers; ValueError unless the trials share a course and every operator
-    is a synthetic one."""
+def _synthetic_operators(specs: Sequence[TrialSpec]) -> list[int | None]:
+    """The operators' profile numbers (None for a stick script); ValueError unless the
+    trials share a course and every operator is a synthetic one or a script."""
     if any(s.course_text != specs[0].course_text for s in specs):
         raise ValueError("run_inprocess: every trial of a batch must use the same course")
     numbers = [operator_number(s.operator) for s in specs]
-    if any(n is None for n in numbers):
-        raise ValueError("run_inprocess drives synthetic operators only (not scripts or devices)")
-    return [int(n or 0) for n in numbers]
+    for s, n in zip(specs, numbers, strict=True):
+        if n is None and not s.operator.startswith("script:"):
+            raise ValueError(
+                f"run_inprocess drives synthetic operators and stick scripts only, not "
+                f"{s.operator!r} (run {s.run_id})"
+            )
+    return numbers
+
+
+def _scripts(specs: Sequence[TrialSpec], numbers: Sequence[int | None]) -> dict[int, StickScript]:
+    """The stick script of each trial driven by one, loaded once per file."""
+    loaded: dict[str, StickScript] = {}
+    out: dict[int, StickScript] = {}
+    for i, (s, n) in enumerate(zip(specs, numbers, strict=True)):
+        if n is None:
+            path = s.operator.partition(":")[2]
+            if path not in loaded:
+                loaded[path] = load_script(path)
+            out[i] = loaded[path]
+    return out
 
 
 class _Ending:

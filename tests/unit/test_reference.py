@@ -418,3 +418,27 @@ def test_corridor_converges_toward_centreline() -> None:
     assert (np.abs(phi) < 0.05).all()
     top = np.abs(stick) * 2 * P.stick_force / P.c_v
     assert (np.abs(s.v) > 0.5 * top).all()  # not braked to a stand
+
+
+def test_turning_guard_leaves_the_angle_before_a_tyre_reaches_a_point() -> None:
+    """A point straight ahead at ρ inside the tyres' ring: turning either way, a tyre (its
+    circle at L, radius r) reaches it after 90° − Δ, cos Δ = (L² + ρ² − r²)/(2Lρ); ω is
+    held to sqrt((aT)² + 2a·angle) − aT. Outside the ring: no bound."""
+    from services.controller.reference import SWEEP_DECEL, sweep_bounds
+
+    big_l, r = P.wheel_circle_reach
+    rho = np.array([[0.19], [0.30]])
+    lo, hi = sweep_bounds(P, rho, np.zeros((2, 1)), np.ones((2, 1), dtype=bool))
+    delta = math.acos((big_l**2 + 0.19**2 - r**2) / (2 * big_l * 0.19))
+    room = math.pi / 2 - delta
+    at = SWEEP_DECEL * P.governor_lag
+    cap = math.sqrt(at * at + 2 * SWEEP_DECEL * room) - at
+    assert hi[0] == pytest.approx(cap)
+    assert lo[0] == pytest.approx(-cap)
+    assert np.isinf(hi[1])
+    assert np.isinf(lo[1])
+    # A point the right tyre already covers: no turning either way.
+    one_point = np.ones((1, 1), dtype=bool)
+    lo2, hi2 = sweep_bounds(P, np.array([[big_l]]), np.array([[-math.pi / 2]]), one_point)
+    assert hi2[0] == 0.0
+    assert lo2[0] == 0.0

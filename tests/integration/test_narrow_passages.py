@@ -1,0 +1,94 @@
+"""Narrow passages (issue 15): the paper's brake holds the robot in a2/a3, a4 passes.
+
+In process (the same batches as the distributed services), on the test courses in
+docs/courses/: full sticks from a stick script, and the ten synthetic operators.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from schemas.config import Config
+from schemas.course import course_path
+from services.inprocess import run_inprocess
+from services.operator.profiles import NUMBERS
+from services.simulator.core import TruthRows
+from services.trial import TrialSpec
+
+pytestmark = pytest.mark.slow
+
+CFG = Config()
+COURSES = Path(__file__).resolve().parents[2] / "docs" / "courses"
+TIP = CFG.object.tip_accel
+
+
+def run(course: Path, operators: list[str], conditions: list[str]) -> list[dict[str, object]]:
+    text = course_path(course).read_text()
+    specs = [
+        TrialSpec(
+            run_id=f"{op}-{c}",
+            robot=f"r{i}",
+            operator=op,
+            condition=c,  # type: ignore[arg-type]
+            course_name=str(course),
+            course_text=text,
+            seed=1,
+        )
+        for i, (op, c) in enumerate((op, c) for op in operators for c in conditions)
+    ]
+    b = len(specs)
+    contact = np.zeros(b, dtype=bool)
+    toppled = np.zeros(b, dtype=bool)
+    peak = np.zeros(b)
+
+    def on_truth(k: int, t: float, rows: TruthRows) -> None:
+        contact[:] |= rows.contact
+        toppled[:] |= rows.toppled
+        peak[:] = np.maximum(peak, rows.peak_accel)
+
+    outcomes = run_inprocess(CFG, specs, on_truth=on_truth)
+    return [
+        {
+            "condition": o.spec.condition,
+            "operator": o.spec.operator,
+            "goal": o.ended == "goal",
+            "contact": bool(contact[i]),
+            "toppled": bool(toppled[i]),
+            "peak": float(peak[i]) / TIP,
+        }
+        for i, o in enumerate(outcomes)
+    ]
+
+
+@pytest.fixture(scope="module")
+def full_sticks(tmp_path_factory: pytest.TempPathFactory) -> str:
+    path = tmp_path_factory.mktemp("scripts") / "full.csv"
+    path.write_text("t,left,right\n0,1,1\n60,1,1\n")
+    return f"script:{path}"
+
+
+@pytest.mark.parametrize("name", ["doorway-045", "narrowing"])
+def test_full_sticks_a4_passes_where_a2_a3_are_held_or_topple(name: str, full_sticks: str) -> None:
+    rows = run(COURSES / f"{name}.yaml", [full_sticks], ["a2", "a3", "a4"])
+    res = {r["condition"]: r for r in rows}
+    a4 = res["a4"]
+    assert a4["goal"]
+    assert not a4["contact"]
+    assert not a4["toppled"]
+    assert a4["peak"] <= 1.05  # |a| within 5 % of g cot δ
+    if name == "narrowing":  # the 0.5 m waist: Eq. (4)'s brake holds a2 and a3
+        assert not res["a2"]["goal"]
+        assert not res["a3"]["goal"]
+
+
+@pytest.mark.parametrize("name", ["corridor-060", "narrowing"])
+def test_ten_operators_a4_reaches_the_goal_without_collision_or_tumble(name: str) -> None:
+    rows = run(COURSES / f"{name}.yaml", [str(n) for n in NUMBERS], ["a2", "a4"])
+    a4 = [r for r in rows if r["condition"] == "a4"]
+    assert all(r["goal"] for r in a4), [r["operator"] for r in a4 if not r["goal"]]
+    assert not any(r["contact"] or r["toppled"] for r in a4)
+    if name == "corridor-060":  # brake 27 N against 16 N of full sticks: nobody leaves
+        assert not any(r["goal"] for r in rows if r["condition"] == "a2")
