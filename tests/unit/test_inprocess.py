@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from schemas.config import Config
+from schemas.errors import ConfigError
 from services.inprocess import TrialOutcome, run_inprocess
 from services.simulator.core import TruthRows
 from services.trial import TrialSpec
@@ -112,5 +114,25 @@ def test_refuses_mixed_courses_and_non_synthetic_operators(cfg: Config) -> None:
     b = replace(quick("3", "a3", 7, "b"), course_text=SHORT_COURSE)
     with pytest.raises(ValueError, match="same course"):
         run_inprocess(cfg, [a, b])
-    with pytest.raises(ValueError, match="synthetic operators"):
+    with pytest.raises(ValueError, match=r"synthetic operators and stick scripts only.*keyboard"):
+        run_inprocess(cfg, [replace(a, operator="keyboard")])
+    with pytest.raises(ConfigError, match=r"x\.csv"):  # a script runs, if its file exists
         run_inprocess(cfg, [replace(a, operator="script:x.csv")])
+
+
+def test_a_stick_script_drives_its_robot_beside_synthetic_operators(
+    cfg: Config, tmp_path: Path
+) -> None:
+    """Full sticks straight ahead beside a synthetic operator: the scripted robot drives
+    straight down the course to the goal line, and its neighbour's trial is unchanged."""
+    script = tmp_path / "full.csv"
+    script.write_text("t,left,right\n0,1,1\n5,1,1\n")
+    alone = run_inprocess(cfg, [quick("5", "a1", 3, "op")], keep_truth=True)[0]
+    scripted = replace(quick("5", "a1", 3, "s"), operator=f"script:{script}")
+    both = run_inprocess(cfg, [quick("5", "a1", 3, "op"), scripted], keep_truth=True)
+    same(both[0], alone)
+    assert both[1].ended == "goal"
+    xs = np.array([row["x"] for row in both[1].truth])
+    ys = np.array([row["y"] for row in both[1].truth])
+    assert np.all(np.diff(xs) >= 0.0)  # only ever forward
+    assert np.abs(ys).max() < 1e-6  # and straight: equal sticks, nothing in range
