@@ -1,13 +1,8 @@
-"""The default router endpoint, and free local ports for routers started by tools and tests.
-
-Nothing but the standard library here: the command line names the endpoint in its help.
-"""
+"""Free local ports for routers started by tools and tests."""
 
 from __future__ import annotations
 
 import socket
-
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
 def free_port() -> int:

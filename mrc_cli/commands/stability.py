@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import Annotated
 
 import typer
+from rich.console import Console
+from rich.table import Table
 
 from mrc_cli.app import app, handles_errors
-
-if TYPE_CHECKING:
-    from services.controller.stability import StabilityReport
+from schemas.config import load_config
+from services.controller.stability import StabilityReport, analyse
 
 DEFAULT_HALF_WIDTH = 0.35  # m, the shipped corridor's half width
 
@@ -38,11 +39,9 @@ def stability(
     whether each condition can pass the course (as `mrc course check`)."""
     from dataclasses import asdict
 
-    from schemas.config import load_config
     from schemas.course import load_course
     from schemas.messages import CONDITIONS
     from services.controller.passability import check_all, summary
-    from services.controller.stability import analyse
 
     cfg = load_config(config)
     v0 = speed if speed is not None else 2.0 * cfg.reference.stick_force / cfg.reference.c_v
@@ -60,9 +59,6 @@ def stability(
 
 
 def _print(r: StabilityReport) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
     out = Console(highlight=False)
     out.print(f"corridor half width D = {r.half_width:g} m, speed v0 = {r.speed:g} m/s")
     _, c2, c1, c0 = r.coefficients

@@ -10,7 +10,8 @@ import zenoh
 from pydantic import BaseModel, ConfigDict, Field
 
 from schemas.errors import BusError
-from services.ports import DEFAULT_ENDPOINT
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
 class BusSettings(BaseModel):
