@@ -134,7 +134,10 @@ def check_drawing(driver: Any, out: Path) -> None:
     from PIL import Image
 
     wait_page(driver, "window.mrcConsole.state && window.mrcConsole.state.truth", "a truth frame")
-    wait_page(driver, "window.mrcConsole.fps > 20", "the page drawing frames")
+    # Drawing at all is what the screenshot needs; the frame rate itself is measured by
+    # `mrc bench console` (60 fps here when idle), since a busy machine's headless Chromium
+    # drew fewer than 20 a second for 20 s in a CI run.
+    wait_page(driver, "window.mrcConsole.fps > 2", "the page drawing frames")
     png = driver.get_screenshot_as_png()
     out.write_bytes(png)
     img = Image.open(io.BytesIO(png)).convert("RGB")
