@@ -67,24 +67,21 @@ class PointMemory:
         keep = seen & (reach <= MEMORY_RADIUS)
         lx, ly = reach * cx, reach * cy  # robot frame, (k, 4m)
         c, s = np.cos(phi)[:, None], np.sin(phi)[:, None]
+        # This scan in the odometry frame, once: remembered, and looked at now.
+        wx = np.where(keep, x[:, None] + c * lx - s * ly, np.nan)
+        wy = np.where(keep, y[:, None] + s * lx + c * ly, np.nan)
         add = np.flatnonzero(motion - self.last >= MEMORY_STEP)
         if add.size:
             self.head[add] = (self.head[add] + 1) % self.slots
             h = self.head[add]
-            self.x[add, h] = np.where(keep, x[:, None] + c * lx - s * ly, np.nan)[add]
-            self.y[add, h] = np.where(keep, y[:, None] + s * lx + c * ly, np.nan)[add]
+            self.x[add, h] = wx[add]
+            self.y[add, h] = wy[add]
             self.stamp[add, h] = motion[add]
             self.last[add] = motion[add]
         # What it remembers and what it sees now (a scan not kept still counts this once).
         fresh = (self.stamp >= motion[:, None] - MEMORY_PATH)[:, :, None]
-        px = np.concatenate(
-            [np.where(fresh, self.x, np.nan).reshape(len(x), -1),
-             np.where(keep, x[:, None] + c * lx - s * ly, np.nan)], axis=1
-        )  # fmt: skip
-        py = np.concatenate(
-            [np.where(fresh, self.y, np.nan).reshape(len(x), -1),
-             np.where(keep, y[:, None] + s * lx + c * ly, np.nan)], axis=1
-        )  # fmt: skip
+        px = np.concatenate([np.where(fresh, self.x, np.nan).reshape(len(x), -1), wx], axis=1)
+        py = np.concatenate([np.where(fresh, self.y, np.nan).reshape(len(x), -1), wy], axis=1)
         dx, dy = px - x[:, None], py - y[:, None]
         known = np.isfinite(dx)
         # Back to the robot frame now: range and bearing, and the coordinates along travel.
