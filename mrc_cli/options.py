@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from services.bus.settings import DEFAULT_ENDPOINT, BusSettings, password_var
+from services.ports import DEFAULT_ENDPOINT
+
+if TYPE_CHECKING:
+    from services.bus.settings import BusSettings
 
 ConnectOpt = Annotated[
     list[str] | None,
@@ -79,6 +82,8 @@ def bus_settings(
     """BusSettings for a client from the common options. A user without a password takes
     it from MRC_PASSWORD_<USER> (the credentials file of `mrc secrets`, which a container
     gets whole as its env_file)."""
+    from services.bus.settings import BusSettings, password_var  # pydantic, zenoh: not for --help
+
     if user and password is None:
         password = os.environ.get(password_var(user)) or None
     return BusSettings(

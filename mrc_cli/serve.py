@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from mrc_cli.options import bus_settings
-from services.bus import open_bus
-from services.runner import NodeSettings, Service, run_node
+
+if TYPE_CHECKING:
+    from services.runner import Service
 
 
 def serve_node(
@@ -17,6 +20,10 @@ def serve_node(
     rt_priority: int = 0,
 ) -> None:
     """Run `svc` as its own node until SIGINT/SIGTERM or its work is done."""
+    # Here rather than at the top: the command line imports this module to list its commands.
+    from services.bus import open_bus
+    from services.runner import NodeSettings, run_node
+
     settings = NodeSettings(
         name=svc.name,
         robot=group,

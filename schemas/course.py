@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from schemas.config import read_table
 from schemas.errors import ConfigError, CourseError
+from schemas.shipped import SHIPPED
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Point = tuple[Finite, Finite]
@@ -112,17 +113,6 @@ def point_in_polygon(p: Point, poly: list[Point]) -> bool:
         if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
             inside = not inside
     return inside
-
-
-def _shipped() -> tuple[str, ...]:
-    """The courses in the package's `courses/` folder, by name (a file there is shipped)."""
-    folder = resources.files("schemas") / "courses"
-    names = [f.name.removesuffix(".yaml") for f in folder.iterdir() if f.name.endswith(".yaml")]
-    # corridor first: the default, as the help texts name it
-    return tuple(sorted(names, key=lambda n: (n != "corridor", n)))
-
-
-SHIPPED = _shipped()
 
 
 def course_from_data(data: Any, source: str, body_radius: float = 0.11) -> Course:

@@ -1,8 +1,13 @@
-"""Free local ports for routers started by tools and tests."""
+"""The default router endpoint, and free local ports for routers started by tools and tests.
+
+Nothing but the standard library here: the command line names the endpoint in its help.
+"""
 
 from __future__ import annotations
 
 import socket
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
 def free_port() -> int:

@@ -8,16 +8,22 @@ import json
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from mrc_cli.app import app, fail, handles_errors
 
+if TYPE_CHECKING:
+    from rich.table import Table
+
+    from services.bench.startup import StartupResult
+
 Which = Annotated[
     str,
     typer.Argument(
-        help="latency | loop | lockstep | batch | recorder | study | report | console | all"
+        help="startup | latency | loop | lockstep | batch | recorder | study | report | console"
+        " | all"
     ),
 ]
 
@@ -32,6 +38,20 @@ def _cell(v: Any) -> str | None:
     if isinstance(v, int | str | bool) or v is None:
         return str(v)
     return None
+
+
+def startup_table(result: StartupResult) -> Table:
+    """`mrc bench startup`: a row per command, the ratios against their baselines."""
+    from rich.table import Table
+
+    table = Table(title=f"startup ({result.target})", title_justify="left")
+    for column in ("", "wall s", "cpu s", "wall ratio", "cpu ratio", "against"):
+        table.add_column(column, justify="left" if column in ("", "against") else "right")
+    for row in result.rows:
+        ratios = [r.text() if r is not None else "" for r in (row.wall_ratio, row.cpu_ratio)]
+        table.add_row(row.name, row.wall_s.text(), row.cpu_s.text(), *ratios, row.baseline)
+    table.caption = f"median \\[min, max] over {result.repeats} repeats; ratios per repeat"
+    return table
 
 
 def _rows(result: Any) -> list[tuple[str, str]]:
@@ -61,7 +81,10 @@ def _rows(result: Any) -> list[tuple[str, str]]:
 def bench(
     which: Which = "all",
     as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of tables")] = False,
-    repeats: Annotated[int, typer.Option("--repeats", min=1, help="repeats of each")] = 3,
+    repeats: Annotated[
+        int | None,
+        typer.Option("--repeats", min=1, help="repeats of each (default 3; startup: 5)"),
+    ] = None,
     quick: Annotated[
         bool, typer.Option("--quick", help="small sizes; the study as 2 operators × 2")
     ] = False,
@@ -95,17 +118,20 @@ def bench(
     work = out or Path(tempfile.mkdtemp(prefix="mrc-bench-"))
     console = Console(stderr=as_json)
     opts = BenchOptions(
-        workdir=work, repeats=repeats, quick=quick, robots=sizes, goal_x=goal, logs=logs,
-        check=check,
+        workdir=work, repeats=3 if repeats is None else repeats, quick=quick, robots=sizes,
+        goal_x=goal, logs=logs, check=check, startup_repeats=5 if repeats is None else repeats,
     )  # fmt: skip
 
     def show(name: str, result: Any) -> None:
         if as_json:
             console.print(f"{name}: done")
             return
+        if name == "startup":
+            console.print(startup_table(result))
+            return
         table = Table(title=name, title_justify="left")
         table.add_column("figure")
-        table.add_column("median [min, max]")
+        table.add_column("median \\[min, max]")  # \\[: not rich markup
         for k, v in _rows(result):
             table.add_row(k, v)
         console.print(table)

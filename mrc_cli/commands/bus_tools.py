@@ -11,11 +11,6 @@ import typer
 
 from mrc_cli.app import app, fail, handles_errors, setup_logging
 from mrc_cli.options import ConnectOpt, PasswordOpt, RobotOpt, UserOpt, bus_settings
-from schemas.codec import decode_as, encode
-from schemas.errors import DecodeError
-from schemas.topics import topic
-from services.bus import open_bus
-from services.runner import Node, NodeSettings, StopFlag
 
 
 @app.command()
@@ -34,6 +29,11 @@ def pub(
     password: PasswordOpt = None,
 ) -> None:
     """Publish a message on a topic, numbering seq and stamping t unless given."""
+    from schemas.codec import decode_as, encode
+    from schemas.errors import DecodeError
+    from schemas.topics import topic
+    from services.bus import open_bus
+
     setup_logging()
     t = topic(name)
     body: dict[str, object] | None = None
@@ -86,6 +86,10 @@ def echo(
     password: PasswordOpt = None,
 ) -> None:
     """Print each valid message on a topic as a JSON line; rejected ones are logged on stderr."""
+    from schemas.topics import topic
+    from services.bus import open_bus
+    from services.runner import Node, NodeSettings, StopFlag
+
     setup_logging()
     t = topic(name)
     stop = StopFlag()

@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from mrc_cli.app import app, handles_errors
 from mrc_cli.options import ConfigOpt
-from schemas.config import load_config
-from schemas.course import SHIPPED, load_course
 from schemas.errors import ConfigError
-from schemas.messages import CONDITIONS, Condition
+from schemas.shipped import SHIPPED
+
+if TYPE_CHECKING:
+    from schemas.messages import Condition
 
 course_app = typer.Typer(
     name="course", help="Look into courses.", no_args_is_help=True, add_completion=False
@@ -21,6 +22,8 @@ app.add_typer(course_app, name="course")
 
 def parse_condition_options(values: list[str] | None) -> list[Condition]:
     """Repeated --condition values (each may be a comma list); all four when none."""
+    from schemas.messages import CONDITIONS
+
     out: list[Condition] = []
     for value in values or list(CONDITIONS):
         for part in (p.strip() for p in value.split(",")):
@@ -50,6 +53,8 @@ def check(
     Along the centreline from the start to the goal line: the place and numbers of each
     refusal (Eq. (4) brake against the full-stick drive, full-stick speed, free width
     against what the outline needs), and the narrowest gap."""
+    from schemas.config import load_config
+    from schemas.course import load_course
     from services.controller.passability import check_all, summary
 
     cfg = load_config(config)

@@ -7,14 +7,15 @@ import queue
 import time
 
 from mrc_cli.app import app, fail, handles_errors
-from services.launch.child import Child, LineSink, child_env, mrc_command
-from services.ports import free_port
 
 
 @app.command()
 @handles_errors
 def demo() -> None:
     """Start `mrc router`, subscribe and publish stick input through it as separate processes."""
+    from services.launch.child import Child, LineSink, child_env, mrc_command
+    from services.ports import free_port
+
     mrc = mrc_command()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     lines: queue.SimpleQueue[tuple[str, str]] = queue.SimpleQueue()

@@ -9,8 +9,6 @@ import typer
 
 from mrc_cli.app import app, fail, handles_errors
 from mrc_cli.options import ConfigOpt, RtPriorityOpt
-from schemas.config import load_config
-from schemas.course import course_path, load_course
 
 if TYPE_CHECKING:
     from services.experiment.driver import TrialResult
@@ -87,6 +85,8 @@ def experiment(
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from schemas.config import load_config
+    from schemas.course import course_path, load_course
     from services.analysis.figures import fig10 as draw_fig10
     from services.analysis.table import load_study, render_text
     from services.experiment.driver import Study, StudySettings, TrialEnd

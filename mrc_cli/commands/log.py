@@ -9,8 +9,6 @@ from typing import Annotated
 import typer
 
 from mrc_cli.app import app, handles_errors
-from services.recorder.info import format_info, info_json, log_info
-from services.recorder.recover import as_json, recover
 
 log_app = typer.Typer(
     name="log", help="Inspect and repair MCAP logs.", no_args_is_help=True, add_completion=False
@@ -27,6 +25,8 @@ def info(
     as_json_: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
 ) -> None:
     """Header, channels (count, times, rate), run metadata, gaps, and how the file ended."""
+    from services.recorder.info import format_info, info_json, log_info
+
     result = log_info(file)
     if as_json_:
         typer.echo(json.dumps(info_json(result), indent=2))
@@ -45,5 +45,7 @@ def recover_cmd(
     as_json_: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
 ) -> None:
     """Rebuild a log up to its last complete chunk into OUT; FILE is never modified."""
+    from services.recorder.recover import as_json, recover
+
     result = recover(file, out, force)
     typer.echo(json.dumps(as_json(result), indent=2) if as_json_ else result.summary())

@@ -8,8 +8,6 @@ from typing import Annotated
 import typer
 
 from mrc_cli.app import app, handles_errors
-from services.analysis.metrics import safety_occurrences
-from services.analysis.trial import load_trial
 
 
 @app.command()
@@ -22,6 +20,8 @@ def plot(
 ) -> None:
     """Draw one trial like the paper's Fig. 7-9, collisions and tumbles marked on the path."""
     from services.analysis.figures import trial_figure
+    from services.analysis.metrics import safety_occurrences
+    from services.analysis.trial import load_trial
 
     trial = load_trial(file)
     target = out if out is not None else file.with_suffix(".png")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -16,10 +16,10 @@ from mrc_cli.options import (
     ZenohConfigOpt,
     bus_settings,
 )
-from services.bus import open_bus
-from services.recorder.node import Recorder, RecorderSettings
-from services.recorder.routing import DEFAULT_MAX_BYTES, DEFAULT_MAX_SECONDS, FileEvent
-from services.runner import NodeSettings, run_node
+from services.recorder.defaults import DEFAULT_MAX_BYTES, DEFAULT_MAX_SECONDS
+
+if TYPE_CHECKING:
+    from services.recorder.routing import FileEvent
 
 
 @app.command()
@@ -43,6 +43,10 @@ def record(
 ) -> None:
     """Record every message on mrc/** : one file per trial (run start to end), the rest in
     rolling files. SIGINT or SIGTERM closes every file cleanly."""
+    from services.bus import open_bus
+    from services.recorder.node import Recorder, RecorderSettings
+    from services.runner import NodeSettings, run_node
+
     setup_logging()
     settings = RecorderSettings(
         out=out, max_bytes=max_bytes, max_seconds=max_seconds, flush_interval=flush_interval

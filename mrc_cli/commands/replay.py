@@ -9,10 +9,6 @@ import typer
 
 from mrc_cli.app import app, handles_errors, setup_logging
 from mrc_cli.options import ConnectOpt, PasswordOpt, UserOpt, ZenohConfigOpt, bus_settings
-from services.bus import open_bus
-from services.replay import replay as replay_log
-from services.replay import topic_filter
-from services.runner import StopFlag
 
 
 @app.command()
@@ -35,6 +31,11 @@ def replay(
     zenoh_config: ZenohConfigOpt = None,
 ) -> None:
     """Republish a log's messages with their original spacing (divided by --rate)."""
+    from services.bus import open_bus
+    from services.replay import replay as replay_log
+    from services.replay import topic_filter
+    from services.runner import StopFlag
+
     setup_logging()
     wanted = topic_filter(topics)
     if robot is not None:

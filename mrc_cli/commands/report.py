@@ -9,7 +9,6 @@ from typing import Annotated
 import typer
 
 from mrc_cli.app import app, handles_errors
-from services.analysis.table import collect_logs, load_study, render
 
 
 class Kind(StrEnum):
@@ -55,6 +54,8 @@ def report(
 ) -> None:
     """Summarise trial logs: collision / tumble per operator and condition, control times.
     Several folders (a study of people and one of synthetic operators, say) make one table."""
+    from services.analysis.table import collect_logs, load_study, render
+
     study = load_study(collect_logs(paths), skip_bad=skip_bad, kind=kind.value, practice=practice)
     for file, reason in study.bad:
         typer.echo(f"skipped {file}: {reason}", err=True)

@@ -9,9 +9,6 @@ import typer
 
 from mrc_cli.app import app, handles_errors, setup_logging
 from mrc_cli.options import RtPriorityOpt
-from services.embedded_router import start_router
-from services.priority import realtime
-from services.runner import StopFlag
 
 
 @app.command()
@@ -28,9 +25,14 @@ def router(
     rt_priority: RtPriorityOpt = 0,
 ) -> None:
     """Run a Zenoh router in this process until SIGINT or SIGTERM."""
+    from services.embedded_router import start_router
+    from services.ports import DEFAULT_ENDPOINT
+    from services.priority import realtime
+    from services.runner import StopFlag
+
     setup_logging()
     realtime(rt_priority, "router")  # before the router's threads start
-    endpoints = tuple(listen) if listen else (() if config else ("tcp/127.0.0.1:7447",))
+    endpoints = tuple(listen) if listen else (() if config else (DEFAULT_ENDPOINT,))
     stop = StopFlag()
     stop.install()
     r = start_router(endpoints, config, admin)

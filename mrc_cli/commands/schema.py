@@ -9,7 +9,6 @@ from typing import Annotated
 import typer
 
 from mrc_cli.app import app, handles_errors
-from schemas.export import all_schemas
 
 
 @app.command()
@@ -20,6 +19,8 @@ def schema(
     ] = None,
 ) -> None:
     """Print (or write) the JSON Schema of each topic's message model."""
+    from schemas.export import all_schemas
+
     schemas = all_schemas()
     if out is None:
         typer.echo(json.dumps(schemas, indent=2))

@@ -8,7 +8,6 @@ from typing import Annotated
 import typer
 
 from mrc_cli.app import app, handles_errors
-from services.launch.secrets import make_secrets
 
 
 @app.command()
@@ -27,6 +26,8 @@ def secrets(
 ) -> None:
     """Write passwords.txt (the router's dictionary) and credentials.env (for `mrc up
     --secure`), both readable only by you; restart the router after a change."""
+    from services.launch.secrets import make_secrets
+
     folder = out if out is not None else config.parent / "secrets"
     made = make_secrets(config, folder, rotate=rotate)
     kept = [u for u in made.users if u not in made.created]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -20,8 +20,9 @@ from mrc_cli.options import (
     VerboseOpt,
 )
 from mrc_cli.serve import serve_node
-from schemas.config import load_config
-from schemas.messages import Condition
+
+if TYPE_CHECKING:
+    from schemas.messages import Condition
 
 CourseOpt = Annotated[
     str, typer.Option("--course", envvar="MRC_COURSE", help="course name or file")
@@ -61,6 +62,7 @@ def simulator(
 ) -> None:
     """Simulate the robot: plant, motors, encoders, IR sensors, carried object (and the
     lockstep clock)."""
+    from schemas.config import load_config
     from services.simulator.node import SimulatorService, SimulatorSettings
 
     setup_logging(verbose)
@@ -115,6 +117,7 @@ def controller(
     verbose: VerboseOpt = False,
 ) -> None:
     """Run the reference model and wheel servo: stick, encoders, IR in; motor out."""
+    from schemas.config import load_config
     from schemas.course import course_path, load_course
     from schemas.errors import ConfigError
     from schemas.messages import CONDITIONS
@@ -183,8 +186,6 @@ def stick(
 ) -> None:
     """Read the sticks (gamepad, keyboard, script, a synthetic operator, or a person at the
     web console) and publish them."""
-    from services.stick.node import StickService, StickSettings
-
     setup_logging(verbose)
     robots = _robots(robot)
     if source == "console":
@@ -200,8 +201,10 @@ def stick(
         # page 26 -> 60 fps beside the real-time services on two cores).
         console_from_env(robots[0], course, config, connect, user, password, rt_priority=0)
         return
+    from schemas.config import load_config
     from schemas.errors import ConfigError
     from schemas.messages import CONDITIONS
+    from services.stick.node import StickService, StickSettings
 
     if condition not in CONDITIONS:
         raise ConfigError(
@@ -250,6 +253,7 @@ def safety(
     verbose: VerboseOpt = False,
 ) -> None:
     """Watch every robot: collisions, tumbles, slips, stale topics, lost services; e-stop."""
+    from schemas.config import load_config
     from services.safety.node import SafetyMonitor, SafetySettings
 
     setup_logging(verbose)

@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
 from mrc_cli.app import app, handles_errors
-from schemas.config import load_config
-from services.controller.stability import StabilityReport, analyse
+
+if TYPE_CHECKING:
+    from services.controller.stability import StabilityReport
 
 DEFAULT_HALF_WIDTH = 0.35  # m, the shipped corridor's half width
 
@@ -39,9 +38,11 @@ def stability(
     whether each condition can pass the course (as `mrc course check`)."""
     from dataclasses import asdict
 
+    from schemas.config import load_config
     from schemas.course import load_course
     from schemas.messages import CONDITIONS
     from services.controller.passability import check_all, summary
+    from services.controller.stability import analyse
 
     cfg = load_config(config)
     v0 = speed if speed is not None else 2.0 * cfg.reference.stick_force / cfg.reference.c_v
@@ -59,6 +60,9 @@ def stability(
 
 
 def _print(r: StabilityReport) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
     out = Console(highlight=False)
     out.print(f"corridor half width D = {r.half_width:g} m, speed v0 = {r.speed:g} m/s")
     _, c2, c1, c0 = r.coefficients

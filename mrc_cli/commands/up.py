@@ -11,16 +11,6 @@ from typing import Annotated
 import typer
 
 from mrc_cli.app import app, fail, handles_errors
-from services.bus.settings import BusSettings
-from services.launch import (
-    PrefixedOutput,
-    Supervisor,
-    compose_variables,
-    load_compose,
-    mrc_command,
-    plan_launch,
-)
-from services.ports import free_port
 
 
 @app.command()
@@ -53,6 +43,17 @@ def up(
     ] = True,
 ) -> None:
     """Start the router and the services of a compose file; stop them in order on Ctrl-C."""
+    from services.bus.settings import BusSettings
+    from services.launch import (
+        PrefixedOutput,
+        Supervisor,
+        compose_variables,
+        load_compose,
+        mrc_command,
+        plan_launch,
+    )
+    from services.ports import free_port
+
     overrides: dict[str, str] = {}
     for item in env or []:
         k, sep, v = item.partition("=")

@@ -9,7 +9,6 @@ import typer
 from mrc_cli.app import app, handles_errors, setup_logging
 from mrc_cli.options import ConnectOpt, PasswordOpt, UserOpt, VerboseOpt
 from mrc_cli.serve import serve_node
-from schemas.topics import DEFAULT_ROBOT, topic
 
 
 @app.command()
@@ -49,6 +48,7 @@ def view(
     ws://HOST:PORT): every robot topic on the channels a recording has, plus /foxglove/scene
     and /foxglove/tf, so that a layout made on a recording works live."""
     from schemas.course import load_course
+    from schemas.topics import DEFAULT_ROBOT, topic
     from services.view.node import ViewService, ViewSettings
 
     setup_logging(verbose)

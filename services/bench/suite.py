@@ -15,17 +15,21 @@ from services.bench.loop import run_loop
 from services.bench.machine import Machine, machine
 from services.bench.recorder import RATES, run_recorder
 from services.bench.report import run_report
+from services.bench.startup import run_startup
 from services.bench.steps import run_batch
 from services.bench.study import run_study
 
-TARGETS = ("latency", "loop", "lockstep", "batch", "recorder", "study", "report", "console")
+TARGETS = (
+    "startup", "latency", "loop", "lockstep", "batch", "recorder", "study", "report", "console",
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
 class BenchOptions:
     """workdir: logs and files of the run; repeats: of each measurement (the study: once
     unless asked); quick: small sizes (and the 2 × 2 study); robots: batch sizes; goal_x:
-    where the short course's goal line is (m); logs: a study's logs for `report`."""
+    where the short course's goal line is (m); logs: a study's logs for `report`;
+    startup_repeats: of each start-up measured by `startup`."""
 
     workdir: Path
     repeats: int = 3
@@ -36,6 +40,7 @@ class BenchOptions:
     check: bool = True  # batch: compare one trial with the distributed run
     study_repeats: int = 1
     recorder_repeats: int = 1  # each repeat is a ladder of 10 s windows per subscriber
+    startup_repeats: int = 5
 
 
 @dataclass
@@ -58,7 +63,9 @@ def run(
     w, r, q = opts.workdir, opts.repeats, opts.quick
     for name in (t for t in TARGETS if t in targets):
         res: Any
-        if name == "latency":
+        if name == "startup":
+            res = run_startup(w / name, repeats=opts.startup_repeats)
+        elif name == "latency":
             res = run_latency(w / name, samples=60 if q else 300, repeats=r)
         elif name == "loop":
             res = run_loop(w / name, seconds=3.0 if q else 10.0, repeats=r)

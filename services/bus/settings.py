@@ -10,8 +10,7 @@ import zenoh
 from pydantic import BaseModel, ConfigDict, Field
 
 from schemas.errors import BusError
-
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+from services.ports import DEFAULT_ENDPOINT
 
 
 class BusSettings(BaseModel):

@@ -25,7 +25,6 @@ from dataclasses import fields
 
 import numpy as np
 import numpy.typing as npt
-from scipy.signal import lfilter
 
 from schemas.config import Config
 from schemas.course import Course
@@ -209,6 +208,9 @@ class OperatorBatch:
         comes up (below prob × workload, resp. workload, it happens); at workload 1 (a1)
         the schedule is the profile's whole one.
         """
+        # Here, not at import: scipy costs a stick reader a second of start-up (issue 16).
+        from scipy.signal import lfilter
+
         B, N, dt = self.B, self.n_steps, self.dt
         J = len(self.bend_s)
         self.noise = np.zeros((2, B, N))

@@ -15,9 +15,8 @@ from schemas.errors import MrcError
 from schemas.messages import RecordingEvent
 from schemas.topics import ALL_KEYS
 from services.bus.base import Polled
+from services.recorder.defaults import DEFAULT_MAX_BYTES, DEFAULT_MAX_SECONDS
 from services.recorder.routing import (
-    DEFAULT_MAX_BYTES,
-    DEFAULT_MAX_SECONDS,
     FileCallback,
     FileEvent,
     Routing,

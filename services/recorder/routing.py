@@ -19,14 +19,12 @@ from schemas.course import Course, load_course_text
 from schemas.errors import DecodeError, LogError, MrcError, UnknownTopicError
 from schemas.topics import parse_key
 from services.recorder import foxglove as fx
+from services.recorder.defaults import DEFAULT_MAX_BYTES, DEFAULT_MAX_SECONDS, MIB
 from services.recorder.gaps import SeqEvent, SeqTracker
 from services.recorder.writer import LogWriter
 
 log = logging.getLogger("mrc.recorder")
 
-MIB = 1024 * 1024
-DEFAULT_MAX_BYTES = 256 * MIB
-DEFAULT_MAX_SECONDS = 600.0
 DEFAULT_BODY_RADIUS = 0.11  # m, used when a start event's config cannot be read
 LOG_FIRST = 10  # log each kind of trouble this many times per key, then every 1000th
 

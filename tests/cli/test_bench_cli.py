@@ -91,3 +91,61 @@ def test_unknown_benchmark_fails() -> None:
     result = runner.invoke(app, ["bench", "warp"])
     assert result.exit_code == 1
     assert "unknown benchmark 'warp'" in result.output
+
+
+def test_startup_help() -> None:
+    result = runner.invoke(app, ["bench", "startup", "--help"])
+    assert result.exit_code == 0, result.output
+    assert "startup" in result.output
+    assert "--repeats" in result.output
+
+
+def test_startup_ratios_are_per_repeat() -> None:
+    from services.bench.startup import ROWS, TYPER, ZENOH, Sample, summarise
+
+    # Two repeats: the baselines take 1 s then 2 s (typer) and 0.5 s then 1 s (zenoh); every
+    # other row 3 s then 3 s: ratios 3 and 1.5 (help), 2 and 1 (services).
+    samples = {name: [Sample(3.0, 0.3), Sample(3.0, 0.3)] for name in ROWS}
+    samples[TYPER] = [Sample(1.0, 0.1), Sample(2.0, 0.1)]
+    samples[ZENOH] = [Sample(0.5, 0.05), Sample(1.0, 0.05)]
+    rows = {r.name: r for r in summarise(samples)}
+    assert list(rows) == list(ROWS)
+    assert rows[TYPER].wall_ratio is None
+    assert rows[TYPER].baseline == ""
+    help_ratio = rows["mrc --help"].wall_ratio
+    assert help_ratio is not None
+    assert (help_ratio.median, help_ratio.lo, help_ratio.hi) == (2.25, 1.5, 3.0)
+    svc = rows["mrc controller"]
+    assert svc.wall_ratio is not None
+    assert svc.cpu_ratio is not None
+    assert (svc.wall_ratio.lo, svc.wall_ratio.hi) == (1.0, 2.0)
+    assert svc.cpu_ratio.median == pytest.approx(2.0)
+    assert svc.baseline == "typer + zenoh"
+
+
+@pytest.mark.slow
+def test_startup_runs_every_row(tmp_path: Path) -> None:
+    """`mrc bench startup --repeats 1`: every row measured, with finite positive figures."""
+    from services.bench.startup import ROWS, TYPER, ZENOH
+
+    data = bench_json("startup", "--repeats", "1", "--out", str(tmp_path))
+    result = data["results"]["startup"]
+    assert result["repeats"] == 1
+    rows = {r["name"]: r for r in result["rows"]}
+    assert list(rows) == list(ROWS)
+    for name, row in rows.items():
+        figures = ["wall_s", "cpu_s"]
+        if name not in (TYPER, ZENOH):
+            figures += ["wall_ratio", "cpu_ratio"]
+        for figure in figures:
+            assert_spread(row[figure], 1)
+            assert row[figure]["median"] is not None, (name, figure)
+            assert math.isfinite(row[figure]["median"]), (name, figure)
+            assert row[figure]["median"] > 0, (name, figure)
+    # The table too: a row per command.
+    shown = runner.invoke(
+        app, ["bench", "startup", "--repeats", "1", "--out", str(tmp_path)], env={"COLUMNS": "160"}
+    )
+    assert shown.exit_code == 0, shown.output
+    for name in ROWS:
+        assert f" {name} " in shown.output, name
