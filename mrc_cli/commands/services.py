@@ -20,6 +20,7 @@ from mrc_cli.options import (
     VerboseOpt,
 )
 from mrc_cli.serve import serve_node
+from services.priority import normal, realtime
 
 if TYPE_CHECKING:
     from schemas.messages import Condition
@@ -62,10 +63,11 @@ def simulator(
 ) -> None:
     """Simulate the robot: plant, motors, encoders, IR sensors, carried object (and the
     lockstep clock)."""
+    setup_logging(verbose)
+    realtime(rt_priority, "simulator")  # before anything else: see services.priority
     from schemas.config import load_config
     from services.simulator.node import SimulatorService, SimulatorSettings
 
-    setup_logging(verbose)
     robots = _robots(robot)
     g = group or robots[0]
     svc = SimulatorService(
@@ -117,6 +119,8 @@ def controller(
     verbose: VerboseOpt = False,
 ) -> None:
     """Run the reference model and wheel servo: stick, encoders, IR in; motor out."""
+    setup_logging(verbose)
+    realtime(rt_priority, "controller")  # before anything else: see services.priority
     from schemas.config import load_config
     from schemas.course import course_path, load_course
     from schemas.errors import ConfigError
@@ -125,7 +129,6 @@ def controller(
     from services.controller.node import ControllerService, ControllerSettings
     from services.controller.passability import refuse
 
-    setup_logging(verbose)
     cfg = load_config(config)
     if condition not in CONDITIONS:
         raise ConfigError(
@@ -187,6 +190,11 @@ def stick(
     """Read the sticks (gamepad, keyboard, script, a synthetic operator, or a person at the
     web console) and publish them."""
     setup_logging(verbose)
+    # Before anything else (see services.priority); the console page runs at normal priority.
+    if source == "console":
+        normal("stick")
+    else:
+        realtime(rt_priority, "stick")
     robots = _robots(robot)
     if source == "console":
         from mrc_cli.commands.console import console_from_env
@@ -253,10 +261,11 @@ def safety(
     verbose: VerboseOpt = False,
 ) -> None:
     """Watch every robot: collisions, tumbles, slips, stale topics, lost services; e-stop."""
+    setup_logging(verbose)
+    realtime(rt_priority, "safety")  # before anything else: see services.priority
     from schemas.config import load_config
     from services.safety.node import SafetyMonitor, SafetySettings
 
-    setup_logging(verbose)
     robots = _robots(robot) if robot else ()
     g = group or (robots[0] if robots else "r1")
     svc = SafetyMonitor(

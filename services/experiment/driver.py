@@ -28,7 +28,7 @@ from schemas.topics import alive_wildcard, key, parse_alive, parse_key, topic
 from services.bus import BusSettings, ZenohBus, open_bus
 from services.experiment.folder import CONFIG
 from services.experiment.plan import Plan, participant_id
-from services.launch.child import Child, child_env, mrc_command
+from services.launch.child import Child, child_env, mrc_command, requested_priority
 from services.ports import free_port
 from services.trial import TrialSpec, software_version
 
@@ -109,7 +109,13 @@ class Study:
             cmd += ["-e", self.endpoint]
         if args[0] not in ("router", "record"):
             cmd += ["--config", str(self.config_file)]
-        child = Child(name, cmd, env=child_env(), log=self.logs / f"{name}.log")
+        child = Child(
+            name,
+            cmd,
+            env=child_env(),
+            log=self.logs / f"{name}.log",
+            rt_priority=requested_priority(cmd, {}),
+        )
         self._children.append(child)
         return child
 

@@ -25,6 +25,38 @@ class ChildError(MrcError):
     """A child process could not be started."""
 
 
+def requested_priority(argv: Sequence[str], env: Mapping[str, str]) -> int:
+    """The SCHED_FIFO priority a service command asks for: `--rt-priority N` on its command
+    line, else MRC_RT_PRIORITY in its environment; 0 (normal) when neither says, or when
+    what they say is not a priority (the command itself then refuses it, by name)."""
+    value = env.get("MRC_RT_PRIORITY", "0")
+    args = list(argv)
+    for i, a in enumerate(args):
+        if a == "--rt-priority" and i + 1 < len(args):
+            value = args[i + 1]
+        elif a.startswith("--rt-priority="):
+            value = a.split("=", 1)[1]
+    try:
+        n = int(value)
+    except ValueError:
+        return 0
+    return n if 1 <= n <= 99 else 0
+
+
+def _fifo_from_exec(pid: int, priority: int) -> None:
+    """SCHED_FIFO for a child that has just been exec'd, as chrt or systemd's
+    CPUSchedulingPolicy would start it: it has no other thread yet, and the threads it
+    starts inherit it. Its interpreter and imports then run at the priority its loop will
+    have; at normal priority, beside loops that keep two cores busy under SCHED_FIFO, they
+    got 5 % of a core and took a stick reader 40-60 s. Refused (no right): the child asks
+    again itself, and says so."""
+    fifo = getattr(os, "SCHED_FIFO", None)
+    if priority <= 0 or fifo is None or not hasattr(os, "sched_setscheduler"):
+        return
+    with contextlib.suppress(OSError):  # PermissionError, or the child already gone
+        os.sched_setscheduler(pid, fifo, os.sched_param(priority))
+
+
 def child_env(
     set_vars: Mapping[str, str] | None = None, base: Mapping[str, str] | None = None
 ) -> dict[str, str]:
@@ -70,6 +102,7 @@ class Child:
         on_line: LineSink | None = None,
         stdin_open: bool = False,
         cwd: Path | str | None = None,
+        rt_priority: int = 0,
     ) -> None:
         self.name = name
         self.argv = tuple(argv)
@@ -97,6 +130,7 @@ class Child:
         except OSError as exc:
             self._close_log()
             raise ChildError(f"{name}: cannot start {self.argv[0]}: {exc}") from exc
+        _fifo_from_exec(self.popen.pid, rt_priority)
         self.pumps: list[threading.Thread] = []
         if self._log is None and on_line is not None:
             for tag, stream in (("out", self.popen.stdout), ("err", self.popen.stderr)):

@@ -13,7 +13,7 @@ from typing import IO, Protocol
 
 from schemas.errors import MrcError
 from services.bus import Bus, BusSettings, open_bus
-from services.launch.child import Child, ChildError
+from services.launch.child import Child, ChildError, requested_priority
 from services.launch.plan import LaunchPlan, ProcessSpec
 from services.launch.readiness import AliveWatcher, LineMatcher, describe
 
@@ -310,6 +310,7 @@ class Supervisor:
                 on_line=on_line,
                 stdin_open=spec.stdin_open,
                 cwd=spec.cwd if spec.cwd is not None else self._cwd,
+                rt_priority=requested_priority(spec.argv, spec.env),
             )
         except ChildError as exc:
             raise LaunchError(str(exc)) from exc

@@ -48,6 +48,22 @@ STALL_WANT = 0.05  # m/s: ... if it wants to go at least this fast
 EVENT_DRAWS = 256  # pre-drawn uniforms per robot for hard stops and over-corrections
 
 
+def ar1(w: FloatArray, pole: FloatArray, gain: FloatArray, state: FloatArray) -> FloatArray:
+    """First-order low-pass of white noise along the last axis, row by row:
+    y[n] = gain·w[n] + z, z ← pole·y[n], from z = state. The same arithmetic, in the same
+    order, as scipy.signal.lfilter([gain], [1, -pole], w, zi=[state]) (bit for bit), without
+    its second of import in a stick reader's start-up; the loop runs over time, every
+    row at once."""
+    wt = np.moveaxis(w, -1, 0)  # (N, ...) view: one time step is a contiguous slice
+    out = np.empty(wt.shape)
+    z = np.array(state, dtype=np.float64)
+    for n in range(wt.shape[0]):
+        y = gain * wt[n] + z
+        out[n] = y
+        z = pole * y
+    return np.moveaxis(out, 0, -1)
+
+
 def _rng(seed: int, number: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(seed), int(number)]))
 
@@ -208,9 +224,6 @@ class OperatorBatch:
         comes up (below prob × workload, resp. workload, it happens); at workload 1 (a1)
         the schedule is the profile's whole one.
         """
-        # Here, not at import: scipy costs a stick reader a second of start-up (issue 16).
-        from scipy.signal import lfilter
-
         B, N, dt = self.B, self.n_steps, self.dt
         J = len(self.bend_s)
         self.noise = np.zeros((2, B, N))
@@ -220,14 +233,16 @@ class OperatorBatch:
         self.late_u = np.ones((B, J))
         self.hard_u = np.zeros((B, EVENT_DRAWS))
         self.over_u = np.zeros((B, EVENT_DRAWS))
+        pole, gain, state = np.zeros((2, B)), np.zeros((2, B)), np.zeros((2, B))
         for b, prof in enumerate(self.profiles):
             rng = _rng(self.seeds[b], prof.number)
             a = math.exp(-dt / prof.remnant_tau)
             for side in range(2):
                 w = rng.standard_normal(N)
-                x0 = prof.remnant * w[0]
-                gain = prof.remnant * math.sqrt(1.0 - a * a)
-                self.noise[side, b] = lfilter([gain], [1.0, -a], w, zi=[a * x0])[0]
+                self.noise[side, b] = w  # filtered below, all robots at once
+                pole[side, b] = a
+                gain[side, b] = prof.remnant * math.sqrt(1.0 - a * a)
+                state[side, b] = a * (prof.remnant * w[0])  # starts in its stationary law
             # Jabs: Poisson arrivals over the time limit; a fixed number of draws each.
             n_jabs = math.ceil(prof.jab_rate * N * dt * 3.0) + 4
             gaps = rng.exponential(1.0, n_jabs)
@@ -255,6 +270,7 @@ class OperatorBatch:
             # Drawn last, so that everything above is the schedule it was without them.
             for (i0, i1), u in zip(spans, rng.random(len(spans)), strict=True):
                 self.jab_u[b, i0:i1] = u
+        self.noise = ar1(self.noise, pole, gain, state)
 
     # PLR0915: one straight-line vectorized tick, stage after stage; left for its owner to split.
     def step(  # noqa: PLR0915

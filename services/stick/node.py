@@ -87,12 +87,6 @@ class StickService:
 
     def setup(self, node: Node) -> None:
         self._node = node
-        if self.s.source != "run":
-            n = operator_number(self.s.source)
-            if n is None:
-                open_source(self.s.source).close()  # refuse a bad source before going up
-            else:
-                load_course(self.s.course, self.cfg.robot.body_radius)
         for r in self.s.robots:
             self._robots[r] = _Robot(
                 name=r,
@@ -108,6 +102,11 @@ class StickService:
             self.follower = LockstepFollower(
                 node, self.s.group, self.name, self._on_tick, period=self.period_ticks
             )
+        with self._lock:
+            # Sources and operators open before going up: a bad source is refused here, and
+            # the first period does not pay for building them.
+            if self._dirty:
+                self._rebuild()
 
     def _on_truth(self, robot: str, msg: TruthState) -> None:
         with self._lock:

@@ -73,6 +73,24 @@ def key_channel(key: str) -> ChannelSpec | None:
     return route[0] if route else None
 
 
+def robot_channels(robots: Collection[str]) -> list[ChannelSpec]:
+    """The channel of every recorded topic of each named robot, to advertise before any of
+    its messages comes. Besides giving a layout its channels from the start, this keeps a
+    client's subscription clear of a race in foxglove-sdk (0.30): it sends a new channel's
+    advertisement before it records the channel for that client, so a client that answers
+    at once while the view's thread is preempted (two busy cores) is told "unknown
+    channel" and never gets the topic."""
+    out: list[ChannelSpec] = []
+    for r in robots:
+        for t in TOPICS.values():
+            if t.name in NOT_RECORDED or "{service}" in t.template:
+                continue
+            spec = key_channel(t.key(r))
+            if spec is not None:
+                out.append(spec)
+    return out
+
+
 def key_exprs(robots: Collection[str]) -> list[str]:
     """What to subscribe to: every key for no robots given, else each recorded topic of each
     robot (so that other robots' traffic stays in the router)."""

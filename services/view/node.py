@@ -28,6 +28,7 @@ from services.view.channels import (
     LiveView,
     Verdict,
     key_exprs,
+    robot_channels,
 )
 
 BATCH = 2000  # samples taken from one subscription between two looks at the others
@@ -98,7 +99,8 @@ class ViewService:
         except Exception as exc:  # the SDK raises its own error types (address in use...)
             raise ViewError(f"cannot serve on {s.host}:{s.port}: {exc}") from exc
         self.url = f"ws://{s.host}:{self._server.port}"
-        for spec in (SCENE, TF):  # advertised from the start, as a layout expects them
+        # Advertised from the start, as a layout expects them (and see robot_channels).
+        for spec in (SCENE, TF, *robot_channels(s.robots)):
             self._channel(spec)
         self._subs = [node.bus.polled(expr, s.queue_max) for expr in key_exprs(s.robots)]
 

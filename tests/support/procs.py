@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from services.launch.child import Child, child_env
+from services.launch.child import Child, child_env, requested_priority
 from services.ports import free_port
 
 MRC = shutil.which("mrc", path=str(Path(sys.executable).parent)) or "mrc"
@@ -31,13 +31,21 @@ class Proc:
     """A child process (services.launch.child.Child) whose stdout and stderr lines are
     collected; the environment is the test's with every MRC_* setting dropped, plus `env`."""
 
-    def __init__(self, args: Sequence[str], name: str, env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        args: Sequence[str],
+        name: str,
+        env: dict[str, str] | None = None,
+        rt_priority: int = 0,
+    ) -> None:
         self.name = name
         self.args = list(args)
         self.out: list[str] = []
         self.err: list[str] = []
         self._lock = threading.Lock()
-        self.child = Child(name, self.args, env=child_env(env), on_line=self._line)
+        self.child = Child(
+            name, self.args, env=child_env(env), on_line=self._line, rt_priority=rt_priority
+        )
         self.popen = self.child.popen
 
     def _line(self, stream: str, text: str) -> None:
@@ -97,9 +105,11 @@ def mrc(*args: str, name: str | None = None, env: dict[str, str] | None = None) 
     reader or safety monitor on the wall clock (not --lockstep), at real-time priority unless
     `env` says otherwise."""
     env = dict(env or {})
+    rt = 0
     if args and args[0] in REAL_TIME_SERVICES and "--lockstep" not in args:
         env.setdefault("MRC_RT_PRIORITY", RT_PRIORITY)
-    return Proc([MRC, *args], name or " ".join(args[:2]), env)
+        rt = requested_priority(args, env)  # from its start, as mrc up starts it
+    return Proc([MRC, *args], name or " ".join(args[:2]), env, rt)
 
 
 def start_router(port: int | None = None, env: dict[str, str] | None = None) -> tuple[Proc, str]:

@@ -348,3 +348,36 @@ def test_after_touching_a_wall_it_backs_off_then_drives_on_slower() -> None:
     calm = OperatorBatch([prof], CORRIDOR, CFG, [0])
     open_loop(calm, cruise(K))  # the same drive without the touch
     assert calm.v_des[0] > prof.shaken_speed * prof.preferred_speed + 0.05
+
+
+# --- remnant ------------------------------------------------------------------------------
+
+
+def test_remnant_filter_is_lfilters_first_order_low_pass_bit_for_bit() -> None:
+    """`ar1` replaces scipy.signal.lfilter (a second of a stick reader's start-up): the same
+    numbers exactly, for every row, from a given initial state."""
+    from scipy.signal import lfilter
+
+    from services.operator.model import ar1
+
+    rng = np.random.default_rng(7)
+    w = rng.standard_normal((2, 5, 700))
+    pole = rng.uniform(0.3, 0.999, (2, 5))
+    gain = rng.uniform(0.01, 0.5, (2, 5))
+    state = rng.normal(size=(2, 5))
+    y = ar1(w, pole, gain, state)
+    for s, b in np.ndindex(2, 5):
+        ref = lfilter([gain[s, b]], [1.0, -pole[s, b]], w[s, b], zi=[state[s, b]])[0]
+        assert np.array_equal(y[s, b], ref), (s, b)
+
+
+def test_remnant_is_stationary_with_the_profiles_size_and_time_constant() -> None:
+    """The remnant has sd `remnant` and lag-1 correlation exp(-dt/tau) (the closed form of
+    the first-order low-pass of white noise)."""
+    prof = profile(2).with_(remnant=0.3, remnant_tau=0.2)
+    ops = OperatorBatch([prof] * 40, CORRIDOR, CFG, list(range(40)))
+    x = ops.noise[0]  # (40, N)
+    a = math.exp(-DT / 0.2)
+    assert abs(float(x.std()) - 0.3) < 0.03
+    lag1 = float(np.mean(x[:, 1:] * x[:, :-1]) / np.mean(x * x))
+    assert abs(lag1 - a) < 0.01

@@ -29,6 +29,7 @@ from services.view.channels import (
     Outgoing,
     key_channel,
     key_exprs,
+    robot_channels,
 )
 from tests.support.samples import SAMPLES
 from tests.support.samples import truth as sample_truth
@@ -210,6 +211,29 @@ def test_a_start_whose_course_cannot_be_read_is_forwarded_with_a_warning() -> No
     assert v.error == ""
     assert "no course drawn" in v.warning
     assert [o.channel.topic for o in v.out] == [sample_key("run")]
+
+
+def test_a_named_robots_channels_are_the_recorders_before_any_message(tmp_path: Path) -> None:
+    """What the view advertises at start for `--robot r1 --robot r2`: the very channels a
+    recording of each has (name, schema name, schema), one per topic with only a robot in
+    its key; per-service keys (done) come with their first message."""
+    r = Routing(RoutingOptions(out=tmp_path))
+    feed = [(sample_key("run"), encode(start()))]
+    feed += [(sample_key(n), encode(msg)) for n, msg in SAMPLES.items() if n != "run"]
+    for i, (k, payload) in enumerate(feed):
+        r.handle(T0 + i * 100 * MS, k, payload)
+    r.close_all()
+    specs, _ = recorded(tmp_path / "v1.mcap")
+
+    early = {c.topic: c for c in robot_channels(("r1",))}
+    per_service = {k for k in specs if k.startswith("mrc/r1/done/")}
+    assert per_service
+    kept = {k: c for k, c in specs.items() if k.startswith("mrc/r1/") and k not in per_service}
+    assert early == kept
+    both = robot_channels(("r1", "r2"))
+    assert len(both) == 2 * len(early)
+    assert {c.topic.split("/")[1] for c in both} == {"r1", "r2"}
+    assert robot_channels(()) == []
 
 
 def test_key_exprs() -> None:
