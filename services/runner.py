@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import os
 import signal
 import threading
 import time
@@ -328,14 +329,28 @@ class Rate:
         return True
 
 
-SLEEP_OVERSHOOT = 80e-6  # s: about what time.sleep oversleeps on Linux
+SLEEP_OVERSHOOT = 80e-6  # s: about what time.sleep oversleeps on Linux (normal priority)
 SPIN_BELOW = 100e-6  # s: closer to the deadline than this, spin instead of sleeping
 
 
+def _real_time() -> bool:
+    """Whether this thread runs under SCHED_FIFO (or SCHED_RR)."""
+    get = getattr(os, "sched_getscheduler", None)
+    if get is None:
+        return False
+    return get(0) in (getattr(os, "SCHED_FIFO", -1), getattr(os, "SCHED_RR", -1))
+
+
 def sleep_until(deadline: float) -> None:
-    """Sleep to just short of `deadline`, then spin the rest. Spinning longer would burn a
-    large share of a core per 1 kHz loop, which on a small machine starves the router and
-    the other services more than it steadies the period."""
+    """Sleep to just short of `deadline`, then spin the rest, at normal priority; under
+    SCHED_FIFO sleep all of it. A real-time thread has no timer slack and is woken at
+    once, so its spin steadied nothing, yet it cost a 1 kHz simulator a third of its
+    loop's CPU on two cores the real-time services already keep busy."""
+    if _real_time():
+        remaining = deadline - time.monotonic()
+        if remaining > 0:
+            time.sleep(remaining)
+        return
     while True:
         remaining = deadline - time.monotonic()
         if remaining <= 0:
