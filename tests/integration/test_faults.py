@@ -196,7 +196,11 @@ def test_controller_killed_then_restarted_brakes_at_once_and_resumes_smoothly(
         first_at = new_motor()[0][0]
         wait_until(lambda: moving(procs, col, 0.3), 10.0, "the robot moving again", 0.02)
         tr = Truths.of(col)
-        resumed = [m for m in tr.since(first_at) if m.t <= tr.sim_time(first_at) + 0.3]
+        # The 0.3 s of the simulator's clock from the first truth that came after the first
+        # new command: under load its clock falls behind the wall clock, so a mapping from
+        # the whole run's least latency would put the window ahead of what it has sent.
+        t_first = next(m.t for at, m in tr.samples if at >= first_at)
+        resumed = [m for _, m in tr.samples if t_first <= m.t <= t_first + 0.3]
         peak = max(abs(m.accel) for m in resumed)
         print(
             f"\nbrake onset {onset_s * 1000:.1f} ms after SIGKILL, the watchdog's brake "
@@ -206,7 +210,7 @@ def test_controller_killed_then_restarted_brakes_at_once_and_resumes_smoothly(
             f"after restart {peak:.2f} m/s² (g cot δ {cfg.object.tip_accel:.2f}); "
             f"motor commands before the kill {n_motor}"
         )
-        series = [(round(m.t - tr.sim_time(first_at), 3), round(m.accel, 2)) for m in resumed]
+        series = [(round(m.t - t_first, 3), round(m.accel, 2)) for m in resumed]
         assert peak < 1.1 * cfg.object.tip_accel, f"(t after first command, a): {series}"
         # a3: the object never toppled, through the kill, the brake and the restart.
         everything = [m for _, m in tr.samples]

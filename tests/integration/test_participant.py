@@ -65,16 +65,21 @@ def drive_one_trial(d: Any, study: Proc, practice: bool, shot: Path | None) -> s
     assert not d.find_element("id", "ready").is_displayed()
     ActionChains(d).key_down(Keys.ARROW_UP).perform()
     try:
+        seen: list[dict[str, Any]] = []
 
         def ended() -> bool:
+            # The end as the page showed it: the page may move on to the next trial's ready
+            # screen (run cleared) before the test looks again.
             assert study.alive(), "\n".join(study.lines("err")[-30:])
             run = state(d).get("run")
-            return bool(run) and run["id"] == run_id and run["state"] != "running"
+            if bool(run) and run["id"] == run_id and run["state"] != "running":
+                seen.append(run)
+            return bool(seen)
 
         wait_until(ended, 120, f"{run_id} to end", poll=0.05)
     finally:
         ActionChains(d).key_up(Keys.ARROW_UP).perform()
-    run = state(d)["run"]
+    run = seen[0]
     assert run["state"] == "goal", run
     assert run["control_time"] > 0
     return str(run_id)
