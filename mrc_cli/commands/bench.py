@@ -23,7 +23,7 @@ Which = Annotated[
     str,
     typer.Argument(
         help="startup | latency | loop | lockstep | batch | recorder | study | report | console"
-        " | all"
+        " | all | sweep (not in all)"
     ),
 ]
 
@@ -106,6 +106,9 @@ def bench(
 
     from services.bench.suite import TARGETS, BenchOptions, plain, run
 
+    if which == "sweep":  # minutes of CPU on every core: run on its own, never in `all`
+        _sweep(quick, out, as_json)
+        return
     targets = TARGETS if which == "all" else (which,)
     if which != "all" and which not in TARGETS:
         raise fail(f"bench: unknown benchmark '{which}' (use {', '.join(TARGETS)} or all)")
@@ -145,3 +148,29 @@ def bench(
         typer.echo(json.dumps({"machine": plain(machine), "results": plain(results)}, indent=2))
     else:
         console.print(f"machine: {machine.text()}")
+
+
+def _sweep(quick: bool, out: Path | None, as_json: bool) -> None:
+    """`mrc bench sweep`: a figure per row, as the other benchmarks print."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from services.bench.machine import machine
+    from services.bench.suite import plain
+    from services.bench.sweep import run_sweep_bench
+
+    work = out or Path(tempfile.mkdtemp(prefix="mrc-bench-"))
+    try:
+        result = run_sweep_bench(work / "sweep", quick=quick)
+    finally:
+        if out is None:
+            shutil.rmtree(work, ignore_errors=True)
+    if as_json:
+        typer.echo(json.dumps({"machine": plain(machine()), "results": {"sweep": plain(result)}}))
+        return
+    table = Table(title="sweep", title_justify="left")
+    table.add_column("figure")
+    table.add_column("value")
+    for k, v in _rows(result):
+        table.add_row(k, v)
+    Console().print(table)

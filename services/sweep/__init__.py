@@ -1,0 +1,1 @@
+"""`mrc sweep`: parameter studies on the in-process runner, over local processes or Dask."""

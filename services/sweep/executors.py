@@ -1,0 +1,165 @@
+"""Where a sweep's batches run: this process, local worker processes, or Dask.
+
+Each executor calls `on_done` in this process as batches finish, in any order; the rows do
+not depend on which ran where (the table is sorted by key). A worker that dies loses its
+batch, which runs again: the local pool is rebuilt and the unfinished batches resubmitted;
+Dask reschedules a lost worker's task itself and retries a failed one (`retries`).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from typing import Any, Protocol
+
+from schemas.errors import MrcError
+from services.sweep.batch import BatchResult, run_batch
+from services.sweep.plan import Batch
+
+OnDone = Callable[[BatchResult], None]
+RETRIES = 2
+
+
+class SweepError(MrcError):
+    """A sweep that could not be run to its end."""
+
+
+class Executor(Protocol):
+    name: str
+    restarts: int  # batches run again after their worker died
+
+    def run(self, batches: Sequence[Batch], on_done: OnDone) -> None: ...
+
+
+@dataclass
+class Serial:
+    """Every batch in this process, one after the other (the single-process baseline)."""
+
+    name: str = "single process"
+    restarts: int = 0
+
+    def run(self, batches: Sequence[Batch], on_done: OnDone) -> None:
+        for b in batches:
+            on_done(run_batch(b))
+
+
+@dataclass
+class LocalPool:
+    """Worker processes (spawned: no state forked from the parent) over this machine's
+    cores; `retries` rebuilds of a broken pool before the sweep gives up."""
+
+    workers: int = field(default_factory=lambda: os.cpu_count() or 1)
+    retries: int = RETRIES
+    name: str = "local processes"
+    restarts: int = 0
+
+    def run(self, batches: Sequence[Batch], on_done: OnDone) -> None:
+        todo = {b.index: b for b in batches}
+        broken = 0
+        while todo:
+            try:
+                self._round(todo, on_done)
+            except BrokenProcessPool as exc:
+                broken += 1
+                if broken > self.retries:
+                    raise SweepError(
+                        f"local workers died {broken} times; {len(todo)} batches unfinished "
+                        f"(first: {min(todo)}): {exc}"
+                    ) from exc
+                self.restarts += len(todo)
+
+    def _round(self, todo: dict[int, Batch], on_done: OnDone) -> None:
+        """Run what is left of `todo` in one pool, removing each batch as it finishes."""
+        n = max(1, min(self.workers, len(todo)))
+        pool = ProcessPoolExecutor(max_workers=n, mp_context=get_context("spawn"))
+        try:
+            pending: dict[Future[BatchResult], int] = {
+                pool.submit(run_batch, b): i for i, b in todo.items()
+            }
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    i = pending.pop(fut)
+                    result = fut.result()  # BrokenProcessPool: the caller starts again
+                    del todo[i]
+                    on_done(result)
+        except BaseException:
+            # Interrupted or failed: drop the queued batches rather than wait for them all.
+            for proc in list(getattr(pool, "_processes", {}).values()):
+                proc.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
+
+
+@dataclass
+class DaskExecutor:
+    """Batches as Dask tasks. `address`: `tcp://HOST:8786` joins a running scheduler (its
+    workers need mrc installed and, for `--logs`, the log folder); `local:N` starts a
+    LocalCluster of N single-threaded worker processes for the run."""
+
+    address: str
+    retries: int = RETRIES
+    name: str = "dask"
+    restarts: int = 0
+
+    def run(self, batches: Sequence[Batch], on_done: OnDone) -> None:
+        from distributed import Client, LocalCluster, as_completed
+
+        cluster: Any = None
+        if self.address.startswith("local:"):
+            n = parse_local(self.address)
+            cluster = LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                silence_logs=logging.WARNING,
+            )  # fmt: skip
+            client = Client(cluster)
+        else:
+            try:
+                client = Client(self.address, timeout=30)
+            except OSError as exc:
+                raise SweepError(
+                    f"--dask {self.address}: cannot reach the scheduler: {exc}"
+                ) from exc
+        try:
+            futures = [
+                client.submit(run_batch, b, retries=self.retries, pure=False) for b in batches
+            ]
+            for fut in as_completed(futures):
+                try:
+                    result: BatchResult = fut.result()
+                except Exception as exc:  # a task's error after its retries, whatever it was
+                    raise SweepError(f"dask task {fut.key} failed: {exc}") from exc
+                on_done(result)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def parse_local(address: str) -> int:
+    """N of `local:N` (at least 1)."""
+    text = address.removeprefix("local:")
+    if not text.isdigit() or int(text) < 1:
+        raise SweepError(f"--dask {address}: use local:N with N >= 1 workers, or tcp://HOST:PORT")
+    return int(text)
+
+
+def executor(workers: int | None = None, dask: str | None = None) -> Executor:
+    """The executor the options ask for: Dask if given, else local processes."""
+    if dask:
+        if dask.startswith("local:"):
+            parse_local(dask)
+        elif not dask.startswith(("tcp://", "tls://", "ws://", "wss://", "inproc://")):
+            raise SweepError(f"--dask {dask}: use tcp://HOST:PORT or local:N")
+        return DaskExecutor(dask)
+    if workers is not None and workers < 1:
+        raise SweepError(f"--workers {workers}: give at least 1")
+    if workers == 1:
+        return Serial()
+    return LocalPool(workers) if workers else LocalPool()
