@@ -81,14 +81,19 @@ window.addEventListener("keydown", (ev) => {
     send({ type: "release" }); ev.preventDefault(); return;
   }
   if (KEYMAP[ev.code]) {
-    if (!app.held.has(ev.code)) app.keyDownAt = performance.timeOrigin + performance.now();
+    const fresh = !app.held.has(ev.code);
+    if (fresh) app.keyDownAt = performance.timeOrigin + performance.now();
     app.held.add(ev.code); app.stopLatch = false; ev.preventDefault();
+    // At once, not at the next tick: on a busy machine a page's timers fire late (the
+    // tick came up to half a second after the key).
+    if (fresh) inputTick();
   }
 });
 window.addEventListener("keyup", (ev) => {
   if (KEYMAP[ev.code]) {
     app.keyUpAt = performance.timeOrigin + performance.now(); // ms since the epoch
     app.held.delete(ev.code); ev.preventDefault();
+    inputTick();
   }
 });
 window.addEventListener("blur", () => { app.held.clear(); app.keyStick = [0, 0]; });
