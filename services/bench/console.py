@@ -31,10 +31,14 @@ _SUMMARY = re.compile(r"(\w+) stopping;.*ticks (\d+), deadline misses (\d+)")
 class ConsoleResult:
     presses: int  # per repeat
     repeats: int
-    press_p50_ms: Spread  # key down -> first stick message with both sticks > 0
+    press_p50_ms: Spread  # the page's key down -> first stick message with both sticks > 0
     press_p99_ms: Spread
-    release_p50_ms: Spread  # key up -> first explicit zero (deadman off)
+    release_p50_ms: Spread  # the page's key up -> first explicit zero (deadman off)
     release_p99_ms: Spread
+    # The same from the moment WebDriver was asked to press (its delivery to the page is
+    # the harness's, but a busy machine makes it most of the figure).
+    webdriver_press_p50_ms: Spread
+    webdriver_release_p50_ms: Spread
     page_fps: Spread  # the page's own count of frames drawn per second
     scheduling: str  # of router, simulator and controller
     simulator_misses_per_10k: float  # over the services' whole life, start-up included
@@ -45,23 +49,25 @@ class ConsoleResult:
 class _Sticks:
     def __init__(self) -> None:
         self.lock = threading.Lock()
-        self.got: list[tuple[float, StickInput]] = []
+        self.got: list[tuple[float, float, StickInput]] = []  # monotonic, wall, message
 
     def on(self, k: str, payload: bytes) -> None:
         msg = decode(k, payload)
         if isinstance(msg, StickInput):
             with self.lock:
-                self.got.append((time.monotonic(), msg))
+                self.got.append((time.monotonic(), time.time(), msg))
 
-    def first_after(self, t0: float, forward: bool) -> float | None:
+    def first_after(self, t0: float, forward: bool) -> tuple[float, float] | None:
+        """(monotonic, wall) arrival of the first message after monotonic t0 that is
+        forward (or released)."""
         with self.lock:
-            for at, m in self.got:
+            for at, wall, m in self.got:
                 if at < t0:
                     continue
                 if forward and m.deadman and m.left > 0 and m.right > 0:
-                    return at
+                    return at, wall
                 if not forward and not m.deadman and m.left == 0 and m.right == 0:
-                    return at
+                    return at, wall
         return None
 
 
@@ -71,6 +77,8 @@ def run_console(workdir: Path, presses: int = 20, repeats: int = 3) -> ConsoleRe
     p99p: list[float] = []
     p50r: list[float] = []
     p99r: list[float] = []
+    wdp: list[float] = []
+    wdr: list[float] = []
     fps: list[float] = []
     misses: dict[str, float] = {}
     with procs(workdir) as ps:
@@ -94,11 +102,13 @@ def run_console(workdir: Path, presses: int = 20, repeats: int = 3) -> ConsoleRe
                 d.get(url)
                 _wait_js(d, "window.mrcConsole.open && window.mrcConsole.state", "the page")
                 for _ in range(repeats):
-                    press, release = _presses(d, sticks, presses, ps.all)
+                    (press, release), (wd_press, wd_release) = _presses(d, sticks, presses, ps.all)
                     p50p.append(percentile(press, 50))
                     p99p.append(percentile(press, 99))
                     p50r.append(percentile(release, 50))
                     p99r.append(percentile(release, 99))
+                    wdp.append(percentile(wd_press, 50))
+                    wdr.append(percentile(wd_release, 50))
                     fps.append(float(d.execute_script("return window.mrcConsole.fps;")))
         finally:
             bus.close()
@@ -117,6 +127,8 @@ def run_console(workdir: Path, presses: int = 20, repeats: int = 3) -> ConsoleRe
         press_p99_ms=spread(p99p),
         release_p50_ms=spread(p50r),
         release_p99_ms=spread(p99r),
+        webdriver_press_p50_ms=spread(wdp),
+        webdriver_release_p50_ms=spread(wdr),
         page_fps=spread(fps),
         scheduling=fifo if granted else f"{fifo} refused (normal)",
         simulator_misses_per_10k=misses["simulator"],
@@ -126,24 +138,36 @@ def run_console(workdir: Path, presses: int = 20, repeats: int = 3) -> ConsoleRe
 
 def _presses(
     driver: Any, sticks: _Sticks, n: int, watch: list[Any]
-) -> tuple[list[float], list[float]]:
-    """n presses of ArrowUp: ms to both sticks forward, and from the release to zero."""
+) -> tuple[tuple[list[float], list[float]], tuple[list[float], list[float]]]:
+    """n presses of ArrowUp: ms from the page's key event (its own stamp, the same clock) to
+    both sticks forward on Zenoh, and from its release to zero; then the same two from the
+    moment WebDriver was asked."""
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.keys import Keys
 
     press: list[float] = []
     release: list[float] = []
+    wd_press: list[float] = []
+    wd_release: list[float] = []
     for _ in range(n):
         t0 = time.monotonic()
         ActionChains(driver).key_down(Keys.ARROW_UP).perform()
-        press.append(_wait(sticks, t0, True, watch) * 1e3)
+        at, wall = _wait(sticks, t0, True, watch)
+        wd_press.append((at - t0) * 1e3)
+        press.append(
+            wall * 1e3 - float(driver.execute_script("return window.mrcConsole.keyDownAt;"))
+        )
         t1 = time.monotonic()
         ActionChains(driver).key_up(Keys.ARROW_UP).perform()
-        release.append(_wait(sticks, t1, False, watch) * 1e3)
-    return press, release
+        at, wall = _wait(sticks, t1, False, watch)
+        wd_release.append((at - t1) * 1e3)
+        release.append(
+            wall * 1e3 - float(driver.execute_script("return window.mrcConsole.keyUpAt;"))
+        )
+    return (press, release), (wd_press, wd_release)
 
 
-def _wait(sticks: _Sticks, t0: float, forward: bool, watch: list[Any]) -> float:
+def _wait(sticks: _Sticks, t0: float, forward: bool, watch: list[Any]) -> tuple[float, float]:
     wait_for(
         lambda: sticks.first_after(t0, forward) is not None,
         10.0,
@@ -151,10 +175,10 @@ def _wait(sticks: _Sticks, t0: float, forward: bool, watch: list[Any]) -> float:
         watch,
         poll=0.002,
     )
-    at = sticks.first_after(t0, forward)
-    if at is None:
+    got = sticks.first_after(t0, forward)
+    if got is None:
         raise BenchError("stick message lost")
-    return at - t0
+    return got
 
 
 def _wait_js(driver: Any, expr: str, what: str, timeout: float = 30.0) -> None:

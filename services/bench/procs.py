@@ -10,7 +10,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from schemas.errors import MrcError
-from services.launch.child import Child, child_env, mrc_command
+from services.launch.child import Child, child_env, mrc_command, requested_priority
 from services.ports import free_port
 
 
@@ -27,7 +27,11 @@ class Proc:
         self.args = args
         self.log = log
         log.unlink(missing_ok=True)
-        self.child = Child(name, args, env=child_env(), log=log)
+        # A service that asks for SCHED_FIFO on its command line has it from exec, as mrc up
+        # and mrc experiment start it.
+        self.child = Child(
+            name, args, env=child_env(), log=log, rt_priority=requested_priority(args, {})
+        )
         self.popen = self.child.popen
 
     @property
