@@ -106,6 +106,9 @@ class ControllerBatch:
         # m: how far each robot's outline has moved (|v| + L|ω|, odometry): a4's memory
         # forgets by motion.
         self.motion = np.zeros(self.b)
+        # How far each robot's centre has travelled (|v|, odometry): what it remembers is
+        # forgotten by this, so that turning to and fro in a bend forgets nothing it passed.
+        self.travel = np.zeros(self.b)
 
     def step(
         self,
@@ -146,9 +149,11 @@ class ControllerBatch:
             ref, servo = self._take_over(second, counts, odom, dt)
         bounds = gaps = None
         if self.memory is not None:
-            step = (np.abs(odom.v) + self.ref_params.half_track * np.abs(odom.omega)) * dt
-            self.motion = self.motion + np.nan_to_num(step)
-            self.memory.update(self.motion, ranges, odom.x, odom.y, odom.phi)
+            along = np.nan_to_num(np.abs(odom.v) * dt)
+            turn = np.nan_to_num(self.ref_params.half_track * np.abs(odom.omega) * dt)
+            self.motion = self.motion + along + turn
+            self.travel = self.travel + along
+            self.memory.update(self.motion, self.travel, ranges, odom.x, odom.y, odom.phi)
             bounds, gaps = self.memory.bounds, self.memory.gaps
         ref, out = reference_step(
             self.ref_params, modes, ref, sticks[:, 0], sticks[:, 1], ranges, dt, bounds, gaps

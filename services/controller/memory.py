@@ -3,9 +3,10 @@
 The sensors look ahead and behind (±20°, ±50° from the line of travel), the tyres sit at
 ±90°: turning on the spot, a tyre sweeps into a wall that no sensor sees at that moment,
 but that the front sensors swept over a moment before. So a4 keeps the points seen over
-the last MEMORY_PATH of its own motion in the odometry frame (as a costmap's obstacle
-layer does) and checks the tyres' sweep and its path against them. Forgetting goes by
-motion, not time: a robot that stands still does not drift, and what it saw stays true.
+the last MEMORY_PATH of its own travel in the odometry frame (as a costmap's obstacle
+layer does) and checks the tyres' sweep and its path against them. Forgetting goes by the
+centre's travel, not time nor turning: a robot that stands still does not drift, and one
+that turns to and fro in a bend must not forget the corner it is turning round.
 Pure numpy; the batch owns the state.
 """
 
@@ -21,8 +22,9 @@ from services.controller.reference import RefParams, path_gaps, sweep_bounds
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 
-MEMORY_PATH = 1.0  # m of motion (|v| + L|ω| integrated): points seen longer ago are forgotten
-MEMORY_STEP = 0.01  # m of motion between two remembered scans (a robot at rest adds none)
+MEMORY_PATH = 1.0  # m the centre travelled (|v| integrated): points seen longer ago are forgotten
+MEMORY_STEP = 0.01  # m of motion (|v| + L|ω|) between two remembered scans (at rest: none)
+MEMORY_SPIN = 3  # scans kept: this many times MEMORY_PATH / MEMORY_STEP
 MEMORY_RADIUS = 0.45  # m: only points this near the centre when seen are kept
 MEMORY_EVAL = 0.005  # m of motion after which what it remembers is looked at again
 
@@ -33,11 +35,12 @@ class PointMemory:
     def __init__(self, p: RefParams, rows: IntArray, b: int) -> None:
         self.p = p
         self.rows = rows  # the robots (of b) that run a4
-        self.slots = math.ceil(MEMORY_PATH / MEMORY_STEP) + 2
+        # Turning adds scans without travel: room for MEMORY_SPIN times the path's worth.
+        self.slots = MEMORY_SPIN * math.ceil(MEMORY_PATH / MEMORY_STEP) + 2
         n, k = p.layout.count, len(rows)
         self.x = np.full((k, self.slots, n), np.nan)
         self.y = np.full((k, self.slots, n), np.nan)
-        self.stamp = np.full((k, self.slots), -np.inf)  # the motion (m) when each was seen
+        self.stamp = np.full((k, self.slots), -np.inf)  # the travel (m) when each was seen
         self.head = np.full(k, -1, dtype=np.intp)
         self.last = np.full(k, -np.inf)  # motion at the last scan remembered
         self._key: bytes | None = None
@@ -46,12 +49,19 @@ class PointMemory:
         self.gaps = (np.full(b, np.inf), np.full(b, np.inf))
 
     def update(
-        self, motion: FloatArray, ranges: FloatArray, x: FloatArray, y: FloatArray, phi: FloatArray
+        self,
+        motion: FloatArray,
+        travel: FloatArray,
+        ranges: FloatArray,
+        x: FloatArray,
+        y: FloatArray,
+        phi: FloatArray,
     ) -> None:
         """Take a new scan (if `ranges` changed) seen from pose (x, y, phi) after `motion` m
-        of motion, and from everything remembered set `bounds`, a4's bounds on ω (rad/s,
-        (B,) each), and `gaps`, its room ahead and behind (m, `path_gaps`); between scans
-        they stay until the robot has moved MEMORY_EVAL."""
+        of motion (|v| + L|ω|) and `travel` m of the centre's travel (|v|), and from
+        everything remembered set `bounds`, a4's bounds on ω (rad/s, (B,) each), and
+        `gaps`, its room ahead and behind (m, `path_gaps`); between scans they stay until
+        the robot has moved MEMORY_EVAL."""
         r = np.asarray(ranges, dtype=np.float64)
         key = r.tobytes()
         moved = motion[self.rows] - self._evaluated[self.rows] >= MEMORY_EVAL
@@ -60,7 +70,7 @@ class PointMemory:
         self._key = key
         self._evaluated[self.rows] = motion[self.rows]
         p, i = self.p, self.rows
-        r, x, y, phi, motion = r[i], x[i], y[i], phi[i], motion[i]
+        r, x, y, phi, motion, travel = r[i], x[i], y[i], phi[i], motion[i], travel[i]
         cx, cy = p.sensor_xy
         seen = np.isfinite(r)
         reach = p.body_radius + np.where(seen, np.maximum(r, p.range_min), np.nan)
@@ -76,10 +86,10 @@ class PointMemory:
             h = self.head[add]
             self.x[add, h] = wx[add]
             self.y[add, h] = wy[add]
-            self.stamp[add, h] = motion[add]
+            self.stamp[add, h] = travel[add]
             self.last[add] = motion[add]
         # What it remembers and what it sees now (a scan not kept still counts this once).
-        fresh = (self.stamp >= motion[:, None] - MEMORY_PATH)[:, :, None]
+        fresh = (self.stamp >= travel[:, None] - MEMORY_PATH)[:, :, None]
         px = np.concatenate([np.where(fresh, self.x, np.nan).reshape(len(x), -1), wx], axis=1)
         py = np.concatenate([np.where(fresh, self.y, np.nan).reshape(len(x), -1), wy], axis=1)
         dx, dy = px - x[:, None], py - y[:, None]

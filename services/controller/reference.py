@@ -143,6 +143,11 @@ class RefParams:
         """Steady speed at full sticks, m/s: 2·stick_force/C_v."""
         return 2.0 * self.stick_force / self.c_v
 
+    @property
+    def stick_turn(self) -> float:
+        """Steady turn rate at full opposite sticks, rad/s: 2·stick_force·L/C_φ."""
+        return 2.0 * self.stick_force * self.half_track / self.c_phi
+
 
 @dataclass(frozen=True)
 class Modes:
@@ -401,6 +406,11 @@ def reference_step(
 
     torque = (u_r - u_l) * p.half_track + steer
     w_inf = torque / p.c_phi
+    if _count(modes.governor):
+        # a4: Eq. (3)'s steering may turn it no faster than full opposite sticks could
+        # (0.91 rad/s); unbounded, it spun the robot at 3-5 rad/s beside the wall it had
+        # come close to, and a tyre into an inner corner of a 0.5 m corridor.
+        w_inf = np.where(modes.governor, _clip(w_inf, -p.stick_turn, p.stick_turn), w_inf)
     w_new = w_inf + (w - w_inf) * math.exp(-p.c_phi * dt / p.inertia)
     w_new = _turn_cap(p, modes, v_new, w_new)
     if turn_bounds is not None:  # a4's turning guard (memory.py)
@@ -540,8 +550,8 @@ def sweep_bounds(
     Turning, each tyre's circle (centre L from the centre, radius wc + SWEEP_MARGIN) sweeps
     a ring; a point in that ring leaves an angle each way before a tyre reaches it, and ω is
     held to what can still stop within that angle at SWEEP_DECEL after the IR period's
-    delay. A point a tyre already covers leaves no room that way. Nothing in the ring: no
-    bound (±inf).
+    delay. A point a tyre already covers leaves no room for the turn that carries the tyre
+    onto it, and the other turn's room as usual. Nothing in the ring: no bound (±inf).
     """
     big_l, r = p.wheel_circle_reach
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -552,11 +562,16 @@ def sweep_bounds(
     # Angle to turn before the left (+90°) or right (−90°) tyre comes within delta of θ.
     ccw = np.minimum(np.mod(theta - delta - half, two_pi), np.mod(theta - delta + half, two_pi))
     cw = np.minimum(np.mod(half - theta - delta, two_pi), np.mod(-half - theta - delta, two_pi))
-    on_l = np.abs(np.mod(theta - half + math.pi, two_pi) - math.pi) <= delta
-    on_r = np.abs(np.mod(theta + half + math.pi, two_pi) - math.pi) <= delta
-    stuck = on_l | on_r
-    ccw = np.where(close, np.where(stuck, 0.0, ccw), np.inf).min(axis=1, initial=np.inf)
-    cw = np.where(close, np.where(stuck, 0.0, cw), np.inf).min(axis=1, initial=np.inf)
+    # A point a tyre already covers stops the turn that would carry the tyre further onto
+    # it, not the one that carries it away: turning ccw lowers a point's bearing, so a
+    # point behind the left tyre (bearing past +90°) blocks ccw, one ahead of it cw.
+    d_l = np.mod(theta - half + math.pi, two_pi) - math.pi
+    d_r = np.mod(theta + half + math.pi, two_pi) - math.pi
+    on_l, on_r = np.abs(d_l) <= delta, np.abs(d_r) <= delta
+    stop_ccw = (on_l & (d_l >= 0.0)) | (on_r & (d_r >= 0.0))
+    stop_cw = (on_l & (d_l <= 0.0)) | (on_r & (d_r <= 0.0))
+    ccw = np.where(close, np.where(stop_ccw, 0.0, ccw), np.inf).min(axis=1, initial=np.inf)
+    cw = np.where(close, np.where(stop_cw, 0.0, cw), np.inf).min(axis=1, initial=np.inf)
     a = SWEEP_DECEL
     at = a * p.governor_lag
 

@@ -442,3 +442,66 @@ def test_turning_guard_leaves_the_angle_before_a_tyre_reaches_a_point() -> None:
     lo2, hi2 = sweep_bounds(P, np.array([[big_l]]), np.array([[-math.pi / 2]]), one_point)
     assert hi2[0] == 0.0
     assert lo2[0] == 0.0
+
+
+def test_a_covered_point_stops_only_the_turn_that_carries_the_tyre_onto_it() -> None:
+    """A point inside the left tyre's circle (bearing near +90°): a little ahead of the tyre,
+    turning cw (which raises its bearing toward the tyre) is stopped and ccw is not; a
+    little behind, the other way round. The right tyre (−90°) mirrors it."""
+    from services.controller.reference import sweep_bounds
+
+    big_l, _ = P.wheel_circle_reach
+    one_point = np.ones((1, 1), dtype=bool)
+    rho = np.array([[big_l + 0.01]])
+    for tyre in (math.pi / 2, -math.pi / 2):
+        lo, hi = sweep_bounds(P, rho, np.array([[tyre - 0.05]]), one_point)  # ahead (ccw side)
+        assert lo[0] == 0.0  # no cw
+        assert hi[0] > 1.0  # ccw: the other tyre is half a turn away
+        lo, hi = sweep_bounds(P, rho, np.array([[tyre + 0.05]]), one_point)  # behind
+        assert hi[0] == 0.0
+        assert lo[0] < -1.0
+
+
+def test_a4_steering_turns_no_faster_than_full_opposite_sticks() -> None:
+    """Eq. (3)'s steering beside a wall close on one side: a2 turns away at several rad/s,
+    a4 at most at the sticks' own reach, 2·f·L/C_φ (both sticks equal, so the turn is all
+    Eq. (3)'s)."""
+    ranges = nothing(1)
+    ranges[0, 1] = 0.05  # a front sensor close to a wall on its side
+    reach = 2 * P.stick_force * P.half_track / P.c_phi
+    assert P.stick_turn == pytest.approx(reach)
+    top = {}
+    for cond in ("a2", "a4"):
+        modes = condition_modes([cond])
+        s = RefState.zeros(1)
+        peak = 0.0
+        for _ in range(2000):
+            s, out = reference_step(P, modes, s, one(0.3), one(0.3), ranges, DT)
+            peak = max(peak, abs(float(out.omega[0])))
+        top[cond] = peak
+    assert top["a2"] > 2 * reach
+    assert top["a4"] <= reach + 1e-9
+    assert top["a4"] > 0.9 * reach  # it does turn away, at that rate
+
+
+def test_a4_remembers_a_wall_while_turning_on_the_spot() -> None:
+    """What a4 saw stays while its centre does not travel: a robot turning in place for
+    several turns' worth of tyre motion keeps the point it saw before, so its turning
+    guard still bounds ω toward it."""
+    from services.controller.memory import MEMORY_PATH, PointMemory
+
+    mem = PointMemory(P, np.array([0]), 1)
+    seen = nothing(1)
+    seen[0, 0] = 0.04  # the first sensor sees a wall point close by
+    z = np.zeros(1)
+    mem.update(z, z, seen, z, z, z)
+    before = (mem.bounds[0][0], mem.bounds[1][0])
+    assert np.isfinite(before).any()
+    motion, blind = 0.0, nothing(1)
+    for k in range(1, 400):  # 4 m of tyre motion turning on the spot, seeing nothing now
+        motion += 0.01
+        mem.update(np.array([motion]), z, blind, z, z, z)
+    assert motion > 3 * MEMORY_PATH
+    assert (mem.bounds[0][0], mem.bounds[1][0]) == before
+    mem.update(np.array([motion + 0.01]), np.array([MEMORY_PATH + 0.01]), blind, z, z, z)
+    assert np.isinf(mem.bounds[0][0]) and np.isinf(mem.bounds[1][0])  # travelled: forgotten
