@@ -498,10 +498,11 @@ def test_a4_remembers_a_wall_while_turning_on_the_spot() -> None:
     before = (mem.bounds[0][0], mem.bounds[1][0])
     assert np.isfinite(before).any()
     motion, blind = 0.0, nothing(1)
-    for k in range(1, 400):  # 4 m of tyre motion turning on the spot, seeing nothing now
+    for _ in range(1, 400):  # 4 m of tyre motion turning on the spot, seeing nothing now
         motion += 0.01
         mem.update(np.array([motion]), z, blind, z, z, z)
     assert motion > 3 * MEMORY_PATH
     assert (mem.bounds[0][0], mem.bounds[1][0]) == before
     mem.update(np.array([motion + 0.01]), np.array([MEMORY_PATH + 0.01]), blind, z, z, z)
-    assert np.isinf(mem.bounds[0][0]) and np.isinf(mem.bounds[1][0])  # travelled: forgotten
+    assert np.isinf(mem.bounds[0][0])  # travelled: forgotten
+    assert np.isinf(mem.bounds[1][0])
