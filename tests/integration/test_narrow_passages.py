@@ -84,11 +84,13 @@ def test_full_sticks_a4_passes_where_a2_a3_are_held_or_topple(name: str, full_st
         assert not res["a3"]["goal"]
 
 
-@pytest.mark.parametrize("name", ["corridor-060", "narrowing"])
+@pytest.mark.parametrize("name", ["corridor-060", "corridor-055", "narrowing"])
 def test_ten_operators_a4_reaches_the_goal_without_collision_or_tumble(name: str) -> None:
     rows = run(COURSES / f"{name}.yaml", [str(n) for n in NUMBERS], ["a2", "a4"])
     a4 = [r for r in rows if r["condition"] == "a4"]
     assert all(r["goal"] for r in a4), [r["operator"] for r in a4 if not r["goal"]]
     assert not any(r["contact"] or r["toppled"] for r in a4)
+    peaks = [r["peak"] for r in a4]
+    assert all(isinstance(p, float) and p <= 1.05 for p in peaks), peaks  # |a| ≤ 1.05 g cot δ
     if name == "corridor-060":  # brake 27 N against 16 N of full sticks: nobody leaves
         assert not any(r["goal"] for r in rows if r["condition"] == "a2")
