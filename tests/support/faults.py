@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from schemas.messages import TruthState
-from tests.support.procs import MRC, Proc, mrc
+from tests.support.procs import MRC, RT_PRIORITY, Proc, mrc
 from tests.support.trials import HALF_WIDTH, Collector, describe
 
 SUMMARY = re.compile(r"ticks (\d+), deadline misses (\d+)")
@@ -255,6 +255,10 @@ def topology(subnet: int, delay: float, loss: float, seed: int = 1) -> Iterator[
                  "impair", f"mi{t}a", f"mi{t}b", "--delay", str(delay), "--loss", str(loss),
                  "--seed", str(seed)],
                 "impairer",
+                # The emulated link at the services' priority, as the kernel's network stack
+                # is above every process: starved at normal priority beside them, it held
+                # seconds of frames and delivered them after the link was cut.
+                rt_priority=int(RT_PRIORITY),
             )  # fmt: skip
             topo.impairer.wait_line(lambda s: s.startswith("impairing"), 20.0)
             topo.impairment = "userspace"
