@@ -166,11 +166,17 @@ def test_realtime_services_publish_at_their_rates(cfg: Config, drive: Drive) -> 
     assert all(-1e-9 <= x < dt + 1e-9 for x in late), [x for x in late if not 0 <= x < dt][:3]
     # The controller answers readings (a command carries its reading's stamp), and sends
     # reference and odometry every 10th step, stamped as that step's command.
-    assert sum(m.t not in tick for m in of["motor"]) <= missing["encoders"]
+    # (Only within the readings this subscriber saw: it starts and stops mid-stream, so a
+    # command may answer a reading sent just before its first or after its last.)
+    t_lo, t_hi = min(tick), max(tick)
+    inside = [m for m in of["motor"] if t_lo <= m.t <= t_hi]
+    assert sum(m.t not in tick for m in inside) <= missing["encoders"]
     step = {m.t: m.seq for m in of["motor"]}
+    s_lo, s_hi = min(step), max(step)
     per = round(cfg.timing.reference_period / dt)
     for n in ("reference", "odom"):
-        assert sum(m.t not in step for m in of[n]) <= missing["motor"], n
+        within = [m for m in of[n] if s_lo <= m.t <= s_hi]
+        assert sum(m.t not in step for m in within) <= missing["motor"], n
         assert all(step[m.t] == per * m.seq for m in of[n] if m.t in step), n
     if any(missing.values()):
         print(f"\nmissed by the test's subscriber: {missing}; seq jumps {jumps}")
