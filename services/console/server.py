@@ -24,6 +24,7 @@ from aiohttp import WSMsgType, web
 
 from schemas.errors import MrcError
 
+HEARTBEAT = 10.0  # s between pings; a page that answers none within half of it is gone
 log = logging.getLogger("mrc.console")
 
 LOOPBACK = frozenset({"127.0.0.1", "::1", "localhost"})
@@ -149,7 +150,10 @@ class ConsoleServer:
     async def _ws(self, request: web.Request) -> web.StreamResponse:
         if not self.access.allows(request):
             return web.Response(status=403, text="mrc console: the URL needs its ?token=...\n")
-        ws = web.WebSocketResponse(heartbeat=2.0, max_msg_size=64 * 1024)
+        # The heartbeat only finds dead connections (a silent driver's sticks are let go
+        # after the stick timeout whatever it says): at 2 s, a browser the real-time services
+        # starved answered its ping late, lost its seat and a watching page took it over.
+        ws = web.WebSocketResponse(heartbeat=HEARTBEAT, max_msg_size=64 * 1024)
         await ws.prepare(request)
         page = uuid.uuid4().hex[:8]
         sender: asyncio.Task[None] | None = None
