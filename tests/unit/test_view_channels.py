@@ -79,9 +79,9 @@ def by_channel(outs: list[Outgoing]) -> dict[str, list[tuple[int, bytes]]]:
     return got
 
 
-def test_channels_and_schemas_are_the_recorders(tmp_path: Path) -> None:
-    """Every key the recorder records is a channel of the same name, schema name and schema
-    data; what it leaves out (its own announcements) is no channel either."""
+def record_every_topic(tmp_path: Path) -> tuple[list[tuple[str, bytes]], dict[str, ChannelSpec]]:
+    """A recording of one sample of every topic (after a run start): what was fed, and
+    the file's channels."""
     r = Routing(RoutingOptions(out=tmp_path))
     feed = [(sample_key("run"), encode(start()))]
     feed += [(sample_key(n), encode(msg)) for n, msg in SAMPLES.items() if n != "run"]
@@ -89,6 +89,13 @@ def test_channels_and_schemas_are_the_recorders(tmp_path: Path) -> None:
         r.handle(T0 + i * 100 * MS, k, payload)
     r.close_all()
     specs, _ = recorded(tmp_path / "v1.mcap")
+    return feed, specs
+
+
+def test_channels_and_schemas_are_the_recorders(tmp_path: Path) -> None:
+    """Every key the recorder records is a channel of the same name, schema name and schema
+    data; what it leaves out (its own announcements) is no channel either."""
+    feed, specs = record_every_topic(tmp_path)
 
     assert specs.pop(SCENE.topic) == SCENE
     assert specs.pop(TF.topic) == TF
@@ -217,13 +224,7 @@ def test_a_named_robots_channels_are_the_recorders_before_any_message(tmp_path: 
     """What the view advertises at start for `--robot r1 --robot r2`: the very channels a
     recording of each has (name, schema name, schema), one per topic with only a robot in
     its key; per-service keys (done) come with their first message."""
-    r = Routing(RoutingOptions(out=tmp_path))
-    feed = [(sample_key("run"), encode(start()))]
-    feed += [(sample_key(n), encode(msg)) for n, msg in SAMPLES.items() if n != "run"]
-    for i, (k, payload) in enumerate(feed):
-        r.handle(T0 + i * 100 * MS, k, payload)
-    r.close_all()
-    specs, _ = recorded(tmp_path / "v1.mcap")
+    _, specs = record_every_topic(tmp_path)
 
     early = {c.topic: c for c in robot_channels(("r1",))}
     per_service = {k for k in specs if k.startswith("mrc/r1/done/")}
