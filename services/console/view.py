@@ -65,6 +65,9 @@ class LiveState:
     start: RunEvent | None = None
     end: RunEvent | None = None
     ready: RunEvent | None = None  # a person's next trial, announced, not yet started
+    # The last trial that ended, as the page showed it, kept once the next one is announced:
+    # the ready screen tells the participant how it went.
+    previous: Json | None = None
     events: deque[Json] = field(default_factory=lambda: deque(maxlen=EVENTS_KEPT))
     estop: bool = False
     alive: dict[str, bool] = field(default_factory=dict)
@@ -89,6 +92,7 @@ class LiveState:
             if not started:
                 self.ready = msg
                 if self.end is not None:  # the last trial is over: its state goes too
+                    self.previous = self._run()
                     self.start, self.end = None, None
                     self.truth, self.ir, self.reference = None, None, None
             return False
@@ -179,6 +183,7 @@ class LiveState:
             },
             "run": self._run(),
             "ready": None if self.ready is None else self._announced(self.ready),
+            "previous": self.previous,
             "events": list(self.events),
             "estop": self.estop,
             "lost": self.lost(now),

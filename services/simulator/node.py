@@ -75,6 +75,7 @@ class SimulatorService:
         self._lock = threading.Lock()
         self._robots: dict[str, _Robot] = {}
         self._pending: dict[str, TrialSpec] = {}
+        self._started_at: float | None = None  # monotonic arrival of the last run start
         self._restart = threading.Event()
         self.batch: SimulatorBatch | None = None
         self._applied: np.ndarray | None = None  # (B, 2) N m over the last period
@@ -144,6 +145,9 @@ class SimulatorService:
         spec.course  # noqa: B018  (parse now: a bad course is refused here, not mid-loop)
         with self._lock:
             self._pending[robot] = spec
+            # The run's clock starts when its start event arrives, as the stick reader's and
+            # the console's do, not when the batch is built (tens of ms later under load).
+            self._started_at = time.monotonic()
         self._restart.set()
 
     def _on_safety(self, robot: str, msg: SafetyEvent) -> None:
@@ -164,6 +168,7 @@ class SimulatorService:
                 r.spec, r.active, r.ended, r.motor = spec, True, "", None
             self._pending.clear()
             self._restart.clear()
+            started = self._started_at
         specs = [r.spec for r in self._robots.values()]
         course = specs[0].course
         if any(s.course_text != specs[0].course_text for s in specs):
@@ -171,7 +176,7 @@ class SimulatorService:
         self.batch = SimulatorBatch(self.cfg, course, [s.seed_for("ir") for s in specs])
         self._ir_angles = [float(a) for a in self.batch.ir_params.angles]
         self._applied = None
-        node.epoch = time.monotonic()
+        node.epoch = started if started is not None else time.monotonic()
         return True
 
     def _physics(self, torque: np.ndarray, brake: np.ndarray) -> None:

@@ -49,6 +49,13 @@ def drive_one_trial(d: Any, study: Proc, practice: bool, shot: Path | None) -> s
     assert d.find_element("id", "ready").is_displayed()
     title = d.find_element("id", "ready-title").text
     assert title == ("Practice trial" if practice else "Next trial")
+    if not practice:
+        # The ready screen says how the practice trial went.
+        def told() -> bool:
+            el = d.find_element("id", "ready-previous")
+            return bool(el.is_displayed()) and el.text.startswith("Practice trial: goal reached")
+
+        wait_until(told, 30, "the practice trial's outcome on the ready screen", poll=0.05)
     if shot is not None:
         d.save_screenshot(str(shot))
     if practice:
@@ -69,11 +76,14 @@ def drive_one_trial(d: Any, study: Proc, practice: bool, shot: Path | None) -> s
 
         def ended() -> bool:
             # The end as the page showed it: the page may move on to the next trial's ready
-            # screen (run cleared) before the test looks again.
+            # screen (run cleared) before the test looks again (a WebDriver call under load
+            # takes longer than the gap between a trial's end and the next announcement).
             assert study.alive(), "\n".join(study.lines("err")[-30:])
-            run = state(d).get("run")
-            if bool(run) and run["id"] == run_id and run["state"] != "running":
-                seen.append(run)
+            # Once the next trial is announced, the ended one is the ready screen's `previous`.
+            st = state(d)
+            for run in (st.get("run"), st.get("previous")):
+                if bool(run) and run["id"] == run_id and run["state"] != "running":
+                    seen.append(run)
             return bool(seen)
 
         wait_until(ended, 120, f"{run_id} to end", poll=0.05)

@@ -109,6 +109,25 @@ def test_live_state_times_the_run_and_says_what_is_lost() -> None:
     assert live.snapshot(2.0, RELEASED, 1)["estop"] is True
 
 
+def test_the_next_trial_s_ready_screen_keeps_how_the_last_one_ended() -> None:
+    """A ready announcement clears the ended run, and its outcome stays as `previous`."""
+    live = LiveState()
+    assert live.snapshot(0.0, RELEASED, 1)["previous"] is None
+    live.on_run(run("start", 1.0), now=0.0)
+    live.on_run(run("goal", 13.5), now=1.0)
+    nxt = run("ready", 14.0).model_copy(update={"run_id": "P07-a4"})
+    live.on_run(nxt, now=2.0)
+    snap = live.snapshot(2.0, RELEASED, 1)
+    assert snap["run"] is None
+    assert snap["ready"]["id"] == "P07-a4"
+    assert snap["previous"]["id"] == "P07-a3"
+    assert snap["previous"]["state"] == "goal"
+    assert snap["previous"]["control_time"] == pytest.approx(12.5)
+    # Announced again while waiting for Start (the driver repeats it): nothing changes.
+    live.on_run(nxt, now=3.0)
+    assert live.snapshot(3.0, RELEASED, 1)["previous"]["id"] == "P07-a3"
+
+
 def test_access_needs_a_token_beyond_loopback() -> None:
     assert Access.make("127.0.0.1", 8090, None).token is None
     exposed = Access.make("0.0.0.0", 8090, None)

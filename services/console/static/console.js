@@ -315,6 +315,12 @@ function updatePanel(st) {
     const cond = ready.condition ? ` · condition ${ready.condition}` : "";
     $("ready-title").textContent = ready.practice ? "Practice trial" : "Next trial";
     $("ready-detail").textContent = `${ready.operator.replace("participant:", "")} · ${ready.detail}${cond} · ${ready.course}`;
+    const prev = st.previous;
+    $("ready-previous").classList.toggle("hidden", !prev);
+    if (prev) {
+      const how = prev.state === "goal" ? `goal reached, control time ${fmt(prev.control_time, 2, " s")}` : `ended: ${prev.state}`;
+      $("ready-previous").textContent = `${prev.practice ? "Practice trial" : "Last trial"}: ${how}`;
+    }
     const mine = st.drives;
     $("start-btn").disabled = !mine || app.startSent === ready.id;
     $("ready-hint").textContent = mine
