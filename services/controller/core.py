@@ -149,8 +149,11 @@ class ControllerBatch:
             ref, servo = self._take_over(second, counts, odom, dt)
         bounds = gaps = None
         if self.memory is not None:
-            along = np.nan_to_num(np.abs(odom.v) * dt)
-            turn = np.nan_to_num(self.ref_params.half_track * np.abs(odom.omega) * dt)
+            # Not np.nan_to_num: its wrapper cost a tenth of a robot's whole step.
+            along = np.abs(odom.v) * dt
+            along = np.where(np.isfinite(along), along, 0.0)
+            turn = self.ref_params.half_track * np.abs(odom.omega) * dt
+            turn = np.where(np.isfinite(turn), turn, 0.0)
             self.motion = self.motion + along + turn
             self.travel = self.travel + along
             self.memory.update(self.motion, self.travel, ranges, odom.x, odom.y, odom.phi)
