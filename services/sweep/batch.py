@@ -16,16 +16,20 @@ import numpy as np
 
 from schemas.config import Config
 from schemas.messages import TruthState
+from services.controller.core import ControlStep
 from services.inprocess import TrialOutcome, run_inprocess
 from services.safety.rules import SafetyRules
+from services.simulator.carried_object import ObjectState
 from services.simulator.core import TruthRows
+from services.simulator.plant import PlantState
 from services.sweep.plan import Batch, PlannedTrial
 from services.trial import TrialSpec
 
 # Per-trial metrics, named as in `mrc report --format json` (services.analysis.table).
 METRICS = (
     "collision", "tumble", "slip", "tumble_onset", "collisions", "finished", "control_time",
-    "min_clearance", "peak_accel_ratio", "peak_horizontal_accel_ratio", "duration", "outcome",
+    "min_clearance", "peak_accel_ratio", "peak_horizontal_accel_ratio", "stick_reversals",
+    "wheel_clearance_left", "wheel_clearance_right", "duration", "outcome",
 )  # fmt: skip
 IDENTITY = ("course", "seed", "operator", "condition", "point", "run_id", "status", "reason")
 Row = dict[str, Any]
@@ -53,9 +57,11 @@ def trial_row(t: PlannedTrial, metrics: Row | None) -> Row:
 
 
 class _Judge:
-    """Each trial fed to SafetyRules up to its goal crossing (as the report judges a log that
-    ends there), its peak combined horizontal acceleration, and its position every
-    PROGRESS_DT for the stall rule."""
+    """Each trial as the report judges its log, which ends at the goal crossing: fed to
+    SafetyRules up to it, with its peak combined horizontal acceleration, its poses (for the
+    wheels' clearances), the sticks as its log records them (every stick period: the applied
+    command over full deflection; for the reversals) and, every PROGRESS_DT, its position
+    and whether the operator drove forward (for the stall rule)."""
 
     def __init__(self, cfg: Config, specs: Sequence[TrialSpec]) -> None:
         from services.analysis.metrics import PROGRESS_DT
@@ -67,27 +73,63 @@ class _Judge:
         self.g0, self.g1 = (np.asarray(g, dtype=np.float64) for g in specs[0].course.goal)
         self.side = np.full(b, np.nan)
         self.peak_h = np.zeros(b)
+        dt = cfg.timing.control_period
+        self.truth_every = max(1, round(cfg.timing.truth_period / dt))
+        self.stick_every = max(1, round(cfg.timing.stick_period / dt))
         self.sample_every = max(1, round(PROGRESS_DT / cfg.timing.truth_period))
         self.samples: list[np.ndarray] = []  # (b, 2) x, y every PROGRESS_DT
+        self.driving: list[np.ndarray] = []  # (b,) forward stick at each of those samples
+        self.poses: list[np.ndarray] = []  # (b, 3) x, y, phi of every truth
+        self.fed = np.zeros(b, dtype=np.int64)  # truths each trial was judged on
+        self.forward = np.zeros(b)  # (left + right) / 2 of the last stick period
+        self.sign = np.zeros(b, dtype=np.int64)  # last forward sign outside the band
+        self.reversals = np.zeros(b, dtype=np.int64)
         self.truths = 0
         self.centreline = specs[0].course.centreline
+        self.segments = specs[0].course.segments
 
     def feed(self, k: int, t: float, rows: TruthRows) -> None:
         live = np.flatnonzero(~self.done)
         for i in live.tolist():
             # model_construct: the rows come from the simulator, already valid (hot path).
             self.rules[i].feed(TruthState.model_construct(seq=k, t=t, **rows.fields(i)))
+        self.fed[live] += 1
+        x0, y0 = np.asarray(rows.x, dtype=np.float64), np.asarray(rows.y, dtype=np.float64)
+        self.poses.append(np.stack([x0, y0, np.asarray(rows.phi, dtype=np.float64)], axis=1))
         h = np.hypot(np.asarray(rows.accel), np.asarray(rows.lat_accel))
         self.peak_h[live] = np.maximum(self.peak_h[live], h[live])
         if self.truths % self.sample_every == 0:
-            self.samples.append(np.stack([np.asarray(rows.x), np.asarray(rows.y)], axis=1))
+            self.samples.append(np.stack([x0, y0], axis=1))
         self.truths += 1
         e = self.g1 - self.g0
-        x, y = np.asarray(rows.x) - self.g0[0], np.asarray(rows.y) - self.g0[1]
+        x, y = x0 - self.g0[0], y0 - self.g0[1]
         now = e[0] * y - e[1] * x
         along = (e[0] * x + e[1] * y) / (e @ e)
         self.done |= (self.side * now < 0.0) & (along >= 0.0) & (along <= 1.0)
         self.side = now
+
+    def tick(self, k: int, step: ControlStep) -> None:
+        """After tick k's control step: its sticks, at the stick period, as the log has them
+        (stamped t_k, so the progress sample at t_k sees them, as the report's does)."""
+        if k % self.stick_every == 0:
+            from services.analysis.metrics import REVERSAL_BAND
+
+            force = self.cfg.reference.stick_force
+            left = np.clip(step.ref.u_l / force, -1.0, 1.0)
+            right = np.clip(step.ref.u_r / force, -1.0, 1.0)
+            fwd = (left + right) / 2.0
+            live = ~self.done
+            self.forward = np.where(live, fwd, self.forward)
+            sign = np.where(fwd > REVERSAL_BAND, 1, np.where(fwd < -REVERSAL_BAND, -1, 0))
+            counted = live & (sign != 0)
+            self.reversals += counted & (self.sign != 0) & (sign != self.sign)
+            self.sign = np.where(counted, sign, self.sign)
+        if k % (self.truth_every * self.sample_every) == 0 and len(self.driving) < len(
+            self.samples
+        ):
+            from services.analysis.metrics import DRIVE_STICK
+
+            self.driving.append(self.forward > DRIVE_STICK)
 
     def metrics(self, i: int, outcome: TrialOutcome) -> Row:
         s = self.rules[i].summary()
@@ -96,6 +138,7 @@ class _Judge:
         stalled = not finished and not collided and self._stalled(i, outcome)
         from services.analysis.metrics import outcome_of
 
+        left, right = self._wheel_clearances(i)
         return {
             "collision": collided,
             "tumble": s.toppled,
@@ -107,24 +150,39 @@ class _Judge:
             "min_clearance": s.min_clearance,
             "peak_accel_ratio": s.peak_accel_ratio,
             "peak_horizontal_accel_ratio": float(self.peak_h[i]) / self.cfg.object.tip_accel,
+            "stick_reversals": int(self.reversals[i]),
+            "wheel_clearance_left": left,
+            "wheel_clearance_right": right,
             "duration": outcome.end_t,
             "outcome": outcome_of(collided, finished, stalled),
         }
 
+    def _wheel_clearances(self, i: int) -> tuple[float, float]:
+        from services.analysis.footprint import least_wheel_clearances
+
+        n = int(self.fed[i])
+        pose = np.stack([p[i] for p in self.poses[:n]]) if n else np.zeros((0, 3))
+        r = self.cfg.robot
+        left, right = least_wheel_clearances(
+            pose[:, 0], pose[:, 1], pose[:, 2], self.segments,
+            r.half_track, r.wheel_radius, r.wheel_width,
+        )  # fmt: skip
+        return float(left), float(right)
+
     def _stalled(self, i: int, outcome: TrialOutcome) -> bool:
-        """The report's stall rule on progress along the centreline. The sweep has no stick
-        log to ask whether the operator drove forward; a synthetic operator always means
-        to, so every window counts as driven."""
+        """The report's stall rule: no progress along the centreline over STALL_TIME while
+        the operator drove forward (their sticks, as the trial's log records them)."""
         from services.analysis.metrics import PROGRESS_DT, STALL_TIME, first_stall, progress_along
         from services.operator.track import Track
 
         end = outcome.end_t or 0.0
-        n_at = int(np.floor(end / PROGRESS_DT)) + 1
+        n_at = min(int(np.floor(end / PROGRESS_DT)) + 1, len(self.samples), len(self.driving))
         xy = np.stack([s[i] for s in self.samples[:n_at]])
+        drive = np.array([d[i] for d in self.driving[:n_at]], dtype=np.bool_)
         track = Track.from_points(self.centreline)
         s = progress_along(track, xy)
         n = round(STALL_TIME / PROGRESS_DT)
-        return first_stall(s, np.ones(len(s), dtype=np.bool_), n) is not None
+        return first_stall(s, drive, n) is not None
 
 
 def _die_once(marker: str) -> None:
@@ -169,9 +227,12 @@ def run_batch(batch: Batch) -> BatchResult:
         if logs is not None:
             logs.truth(k, t, rows, judge.done)
 
-    outcomes = run_inprocess(
-        cfg, specs, on_truth=on_truth, on_tick=logs.tick if logs is not None else None
-    )
+    def on_tick(k: int, t: float, plant: PlantState, obj: ObjectState, step: ControlStep) -> None:
+        judge.tick(k, step)
+        if logs is not None:
+            logs.tick(k, t, plant, obj, step)
+
+    outcomes = run_inprocess(cfg, specs, on_truth=on_truth, on_tick=on_tick)
     written = logs.close(outcomes) if logs is not None else []
     rows = tuple(
         trial_row(t, judge.metrics(i, o))

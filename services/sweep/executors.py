@@ -21,6 +21,7 @@ from schemas.errors import MrcError
 from services.sweep.batch import BatchResult, run_batch
 from services.sweep.plan import Batch
 
+log = logging.getLogger(__name__)
 OnDone = Callable[[BatchResult], None]
 RETRIES = 2
 
@@ -136,10 +137,36 @@ class DaskExecutor:
                 except Exception as exc:  # a task's error after its retries, whatever it was
                     raise SweepError(f"dask task {fut.key} failed: {exc}") from exc
                 on_done(result)
+            self.restarts += _reruns(client, futures, self.retries)
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
+
+
+def _reruns(client: Any, futures: Sequence[Any], retries: int) -> int:
+    """Tasks the scheduler ran again: on a worker that died under them (`suspicious`) or
+    after an error (`retries` used). Asked while the futures still hold the tasks; 0 when
+    the scheduler does not say (another distributed version)."""
+    try:
+        counted: int = client.run_on_scheduler(
+            _scheduler_reruns, keys=[f.key for f in futures], retries=retries
+        )
+    except Exception as exc:  # a diagnostic: the rows are complete either way
+        log.warning("dask: could not count the rerun tasks: %s", exc)
+        return 0
+    return counted
+
+
+def _scheduler_reruns(dask_scheduler: Any, keys: Sequence[Any], retries: int) -> int:
+    total = 0
+    for k in keys:
+        ts = dask_scheduler.tasks.get(k)
+        if ts is None:
+            continue
+        total += int(getattr(ts, "suspicious", 0))
+        total += max(0, retries - int(getattr(ts, "retries", retries)))
+    return total
 
 
 def parse_local(address: str) -> int:

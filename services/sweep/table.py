@@ -20,7 +20,7 @@ from services.sweep.plan import Key, row_key, row_sort_key
 SUFFIXES = (".parquet", ".csv")
 # Column types of the fixed columns; parameters take their values' types.
 _BOOL = ("collision", "tumble", "slip", "tumble_onset", "finished")
-_INT = ("seed", "point", "collisions")
+_INT = ("seed", "point", "collisions", "stick_reversals")
 _STR = ("course", "operator", "condition", "run_id", "status", "reason", "outcome")
 
 

@@ -108,6 +108,7 @@ def test_dask_local_cluster_gives_the_same_table(
     opts = SweepOptions(die_once=str(marker))
     out = run_sweep(plan_of(course, "2,6"), tmp_path / "t.parquet", DaskExecutor("local:2"), opts)
     assert marker.exists()
+    assert out.restarts == 1  # the dead worker's batch, counted by the scheduler
     assert out.rows == reference
 
 
@@ -131,3 +132,56 @@ def test_logs_of_chosen_trials_read_by_the_report(
     assert m.min_clearance == pytest.approx(row["min_clearance"])
     if row["finished"]:
         assert m.control_time == pytest.approx(row["control_time"], abs=1e-9)
+    assert m.outcome == row["outcome"]
+    assert m.stick_reversals == row["stick_reversals"]
+    for side in ("left", "right"):
+        got = row[f"wheel_clearance_{side}"]
+        assert got == pytest.approx(getattr(m, f"wheel_clearance_{side}"), abs=1e-9), side
+
+
+# A 0.6 m corridor, straight: the paper's brake holds a2 at the start line (issue 15) while
+# the operator drives forward; 7 s is more than the stall rule's 5 s window.
+NARROW = """
+name: narrow-quick
+time_limit: 7.0
+start: {x: 0.0, y: 0.0, phi: 0.0}
+goal: [[2.5, -0.3], [2.5, 0.3]]
+walls:
+  - [[-0.5, 0.3], [3.0, 0.3]]
+  - [[-0.5, -0.3], [3.0, -0.3]]
+  - [[-0.5, -0.3], [-0.5, 0.3]]
+centreline: [[0.0, 0.0], [3.0, 0.0]]
+"""
+
+
+def test_a_stalled_trial_is_stalled_in_the_table_and_in_its_log(tmp_path: Path) -> None:
+    """The sweep's stall rule reads the sticks as the log records them: held forward against
+    the brake, stalled; at rest, only timed out (nobody drove). Outcome and stick reversals
+    are the report's on the same trial's MCAP."""
+    from services.analysis.metrics import trial_metrics
+    from services.analysis.trial import load_trial
+
+    course = tmp_path / "narrow.yaml"
+    course.write_text(NARROW, encoding="utf-8")
+    forward, rest = tmp_path / "forward.csv", tmp_path / "rest.csv"
+    forward.write_text("t,left,right\n0,1,1\n10,1,1\n", encoding="utf-8")
+    rest.write_text("t,left,right\n0,0,0\n10,0,0\n", encoding="utf-8")
+    spec = SweepSpec(
+        axes=(parse_set("reference.alpha=4"),), conditions=("a2",), courses=(str(course),),
+        operators=(f"script:{forward}", f"script:{rest}"),
+    )  # fmt: skip
+    plan = make_plan(spec, "--set", force=True)  # the passability check refuses a2 here
+    assert {t.status for t in plan.trials} == {"forced"}
+    logs = LogChoice(tmp_path / "logs", "*")
+    out = run_sweep(plan, tmp_path / "t.parquet", Serial(), SweepOptions(logs=logs))
+    outcome = {r["operator"]: r["outcome"] for r in out.rows}
+    assert outcome == {f"script:{forward}": "stalled", f"script:{rest}": "timed_out"}
+    assert not any(r["finished"] or r["collision"] for r in out.rows)
+    logged = {}
+    for path in out.logs:
+        trial = load_trial(path)
+        logged[trial.info.run_id] = trial_metrics(trial)
+    for row in out.rows:
+        m = logged[row["run_id"]]
+        assert m.outcome == row["outcome"]
+        assert m.stick_reversals == row["stick_reversals"]
