@@ -22,6 +22,8 @@ from services.sweep.batch import BatchResult, run_batch
 from services.sweep.plan import Batch
 
 log = logging.getLogger(__name__)
+PRE_SPAWN_ENV = "distributed.nanny.pre-spawn-environ"
+TRIM = "MALLOC_TRIM_THRESHOLD_"
 OnDone = Callable[[BatchResult], None]
 RETRIES = 2
 
@@ -114,11 +116,18 @@ class DaskExecutor:
 
         cluster: Any = None
         if self.address.startswith("local:"):
+            import dask
+
             n = parse_local(self.address)
-            cluster = LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                silence_logs=logging.WARNING,
-            )  # fmt: skip
+            # Dask's nannies start workers with MALLOC_TRIM_THRESHOLD_=65536, which fixes
+            # glibc's thresholds: every numpy array over 128 KiB is then mmap'd and unmapped
+            # anew, and a batch of 40 robots took 1.7-2.3x the CPU (most of it in the
+            # kernel). Unset, a worker steps a batch as fast as this process does.
+            with dask.config.set({f"{PRE_SPAWN_ENV}.{TRIM}": None}):
+                cluster = LocalCluster(
+                    n_workers=n, threads_per_worker=1, processes=True,
+                    dashboard_address=None, silence_logs=logging.WARNING,
+                )  # fmt: skip
             client = Client(cluster)
         else:
             try:
