@@ -112,22 +112,12 @@ class DaskExecutor:
     restarts: int = 0
 
     def run(self, batches: Sequence[Batch], on_done: OnDone) -> None:
-        from distributed import Client, LocalCluster, as_completed
+        from distributed import Client, as_completed
 
         cluster: Any = None
         if self.address.startswith("local:"):
-            import dask
-
             n = parse_local(self.address)
-            # Dask's nannies start workers with MALLOC_TRIM_THRESHOLD_=65536, which fixes
-            # glibc's thresholds: every numpy array over 128 KiB is then mmap'd and unmapped
-            # anew, and a batch of 40 robots took 1.7-2.3x the CPU (most of it in the
-            # kernel). Unset, a worker steps a batch as fast as this process does.
-            with dask.config.set({f"{PRE_SPAWN_ENV}.{TRIM}": None}):
-                cluster = LocalCluster(
-                    n_workers=n, threads_per_worker=1, processes=True,
-                    dashboard_address=None, silence_logs=logging.WARNING,
-                )  # fmt: skip
+            cluster = local_cluster(n)
             client = Client(cluster)
         else:
             try:
@@ -136,6 +126,7 @@ class DaskExecutor:
                 raise SweepError(
                     f"--dask {self.address}: cannot reach the scheduler: {exc}"
                 ) from exc
+            warn_trim(client, self.address)
         try:
             futures = [
                 client.submit(run_batch, b, retries=self.retries, pure=False) for b in batches
@@ -151,6 +142,45 @@ class DaskExecutor:
             client.close()
             if cluster is not None:
                 cluster.close()
+
+
+def local_cluster(n: int) -> Any:
+    """A LocalCluster of n single-threaded worker processes, started without Dask's
+    MALLOC_TRIM_THRESHOLD_=65536: it fixes glibc's thresholds, so every numpy array over
+    128 KiB is mmap'd and unmapped anew, and a batch of 40 robots took 1.7-2.3x the CPU
+    (much of it in the kernel). Without it a worker steps a batch as fast as this process."""
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set({f"{PRE_SPAWN_ENV}.{TRIM}": None}):
+        return LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True,
+            dashboard_address=None, silence_logs=logging.WARNING,
+        )  # fmt: skip
+
+
+def _worker_trim() -> str | None:
+    return os.environ.get(TRIM)
+
+
+def warn_trim(client: Any, address: str) -> list[str]:
+    """Warn about workers started with MALLOC_TRIM_THRESHOLD_ (Dask's default): they step a
+    batch at about half speed. The workers' addresses that have it."""
+    try:
+        got: dict[str, str | None] = client.run(_worker_trim)
+    except Exception as exc:  # a diagnostic only
+        log.debug("dask: could not ask the workers for %s: %s", TRIM, exc)
+        return []
+    slow = sorted(w for w, v in got.items() if v is not None)
+    if slow:
+        log.warning(
+            "dask %s: %d of %d workers run with %s=%s, which doubles a sweep's CPU (every "
+            "numpy array over 128 KiB mmap'd anew); start them with "
+            "distributed.nanny.pre-spawn-environ.%s: null in their dask config "
+            "(docs/sweep.md)",
+            address, len(slow), len(got), TRIM, got[slow[0]], TRIM,
+        )  # fmt: skip
+    return slow
 
 
 def _reruns(client: Any, futures: Sequence[Any], retries: int) -> int:

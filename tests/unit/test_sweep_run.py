@@ -185,3 +185,31 @@ def test_a_stalled_trial_is_stalled_in_the_table_and_in_its_log(tmp_path: Path) 
         m = logged[row["run_id"]]
         assert m.outcome == row["outcome"]
         assert m.stick_reversals == row["stick_reversals"]
+
+
+@pytest.mark.slow
+def test_joining_workers_that_trim_malloc_warns(caplog: pytest.LogCaptureFixture) -> None:
+    """A cluster started with Dask's defaults (MALLOC_TRIM_THRESHOLD_ set) is named when a
+    sweep joins it by address; the one `--dask local:N` starts has not got it."""
+    import os
+
+    from distributed import Client, LocalCluster
+
+    from services.sweep.executors import TRIM, local_cluster, warn_trim
+
+    had = TRIM in os.environ
+    try:
+        with (
+            LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None) as cluster,
+            Client(cluster.scheduler_address) as client,
+            caplog.at_level("WARNING", logger="services.sweep.executors"),
+        ):
+            slow = warn_trim(client, cluster.scheduler_address)
+        assert len(slow) == 1
+        assert TRIM in caplog.text
+        assert "pre-spawn-environ" in caplog.text
+    finally:
+        if not had:  # Dask's nanny sets it in this process's environment too
+            os.environ.pop(TRIM, None)
+    with local_cluster(1) as cluster, Client(cluster) as client:
+        assert warn_trim(client, "local:1") == []
