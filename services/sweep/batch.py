@@ -73,17 +73,15 @@ class _Judge:
         self.g0, self.g1 = (np.asarray(g, dtype=np.float64) for g in specs[0].course.goal)
         self.side = np.full(b, np.nan)
         self.peak_h = np.zeros(b)
-        dt = cfg.timing.control_period
-        self.truth_every = max(1, round(cfg.timing.truth_period / dt))
-        self.stick_every = max(1, round(cfg.timing.stick_period / dt))
+        self.dt = cfg.timing.control_period
+        self.stick_every = max(1, round(cfg.timing.stick_period / self.dt))
         self.sample_every = max(1, round(PROGRESS_DT / cfg.timing.truth_period))
         self.samples: list[np.ndarray] = []  # (b, 2) x, y every PROGRESS_DT
-        self.driving: list[np.ndarray] = []  # (b,) forward stick at each of those samples
         self.poses: list[np.ndarray] = []  # (b, 3) x, y, phi of every truth
         self.fed = np.zeros(b, dtype=np.int64)  # truths each trial was judged on
-        self.forward = np.zeros(b)  # (left + right) / 2 of the last stick period
-        self.sign = np.zeros(b, dtype=np.int64)  # last forward sign outside the band
-        self.reversals = np.zeros(b, dtype=np.int64)
+        self.stick_t: list[float] = []  # the stick periods' times, s
+        self.sticks: list[np.ndarray] = []  # (b, 2) left, right at each
+        self.sticks_fed = np.zeros(b, dtype=np.int64)  # stick periods while each trial ran
         self.truths = 0
         self.centreline = specs[0].course.centreline
         self.segments = specs[0].course.segments
@@ -109,34 +107,27 @@ class _Judge:
         self.side = now
 
     def tick(self, k: int, step: ControlStep) -> None:
-        """After tick k's control step: its sticks, at the stick period, as the log has them
-        (stamped t_k, so the progress sample at t_k sees them, as the report's does)."""
-        if k % self.stick_every == 0:
-            from services.analysis.metrics import REVERSAL_BAND
+        """After tick k's control step: at the stick period, the sticks as the log has them
+        (the applied command over full deflection, stamped t_k)."""
+        if k % self.stick_every:
+            return
+        force = self.cfg.reference.stick_force
+        self.stick_t.append(k * self.dt)
+        self.sticks.append(np.clip(np.stack([step.ref.u_l, step.ref.u_r], axis=1) / force, -1, 1))
+        self.sticks_fed[~self.done] += 1
 
-            force = self.cfg.reference.stick_force
-            left = np.clip(step.ref.u_l / force, -1.0, 1.0)
-            right = np.clip(step.ref.u_r / force, -1.0, 1.0)
-            fwd = (left + right) / 2.0
-            live = ~self.done
-            self.forward = np.where(live, fwd, self.forward)
-            sign = np.where(fwd > REVERSAL_BAND, 1, np.where(fwd < -REVERSAL_BAND, -1, 0))
-            counted = live & (sign != 0)
-            self.reversals += counted & (self.sign != 0) & (sign != self.sign)
-            self.sign = np.where(counted, sign, self.sign)
-        if k % (self.truth_every * self.sample_every) == 0 and len(self.driving) < len(
-            self.samples
-        ):
-            from services.analysis.metrics import DRIVE_STICK
-
-            self.driving.append(self.forward > DRIVE_STICK)
+    def _sticks(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Trial i's stick times, left and right, up to its goal crossing."""
+        n = int(self.sticks_fed[i])
+        lr = np.stack([s[i] for s in self.sticks[:n]]) if n else np.zeros((0, 2))
+        return np.asarray(self.stick_t[:n]), lr[:, 0], lr[:, 1]
 
     def metrics(self, i: int, outcome: TrialOutcome) -> Row:
         s = self.rules[i].summary()
         finished = outcome.ended == "goal" and outcome.goal_t is not None
         collided = s.collisions > 0
         stalled = not finished and not collided and self._stalled(i, outcome)
-        from services.analysis.metrics import outcome_of
+        from services.analysis.metrics import outcome_of, stick_reversals
 
         left, right = self._wheel_clearances(i)
         return {
@@ -150,7 +141,7 @@ class _Judge:
             "min_clearance": s.min_clearance,
             "peak_accel_ratio": s.peak_accel_ratio,
             "peak_horizontal_accel_ratio": float(self.peak_h[i]) / self.cfg.object.tip_accel,
-            "stick_reversals": int(self.reversals[i]),
+            "stick_reversals": stick_reversals(*self._sticks(i)[1:]),
             "wheel_clearance_left": left,
             "wheel_clearance_right": right,
             "duration": outcome.end_t,
@@ -172,13 +163,22 @@ class _Judge:
     def _stalled(self, i: int, outcome: TrialOutcome) -> bool:
         """The report's stall rule: no progress along the centreline over STALL_TIME while
         the operator drove forward (their sticks, as the trial's log records them)."""
-        from services.analysis.metrics import PROGRESS_DT, STALL_TIME, first_stall, progress_along
+        from services.analysis.metrics import (
+            PROGRESS_DT,
+            STALL_TIME,
+            driving_forward,
+            first_stall,
+            progress_along,
+        )  # fmt: skip
         from services.operator.track import Track
 
         end = outcome.end_t or 0.0
-        n_at = min(int(np.floor(end / PROGRESS_DT)) + 1, len(self.samples), len(self.driving))
+        n_at = min(int(np.floor(end / PROGRESS_DT)) + 1, len(self.samples))
         xy = np.stack([s[i] for s in self.samples[:n_at]])
-        drive = np.array([d[i] for d in self.driving[:n_at]], dtype=np.bool_)
+        t, left, right = self._sticks(i)
+        at = PROGRESS_DT * np.arange(n_at, dtype=np.float64)
+        held = np.ones(len(t), dtype=np.bool_)  # the log's deadman: always held
+        drive = driving_forward(t, left, right, held, at, self.cfg.timing.stick_timeout)
         track = Track.from_points(self.centreline)
         s = progress_along(track, xy)
         n = round(STALL_TIME / PROGRESS_DT)
