@@ -22,9 +22,9 @@ from services.controller.reference import RefParams, path_gaps, sweep_bounds
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 
-MEMORY_PATH = 1.0  # m the centre travelled (|v| integrated): points seen longer ago are forgotten
-MEMORY_STEP = 0.01  # m of motion (|v| + L|ω|) between two remembered scans (at rest: none)
-MEMORY_SPIN = 3  # scans kept: this many times MEMORY_PATH / MEMORY_STEP
+MEMORY_PATH = 2.5  # m the centre travelled (|v| integrated): what it saw longer ago is forgotten
+MEMORY_STEP = 0.02  # m of motion (|v| + L|ω|) between two remembered scans (at rest: none)
+MEMORY_SPIN = 2  # scans kept: this many times MEMORY_PATH / MEMORY_STEP
 MEMORY_RADIUS = 0.45  # m: only points this near the centre when seen are kept
 MEMORY_EVAL = 0.005  # m of motion after which what it remembers is looked at again
 
@@ -88,14 +88,21 @@ class PointMemory:
             self.y[add, h] = wy[add]
             self.stamp[add, h] = travel[add]
             self.last[add] = motion[add]
-        # What it remembers and what it sees now (a scan not kept still counts this once).
+        # What it remembers and what it sees now (a scan not kept still counts this once):
+        # what it saw within MEMORY_PATH of travel, and anything older it is still beside
+        # (a robot backing and filling at a corner travels metres there, and must not
+        # forget the corner it has not left).
         fresh = (self.stamp >= travel[:, None] - MEMORY_PATH)[:, :, None]
-        px = np.concatenate([np.where(fresh, self.x, np.nan).reshape(len(x), -1), wx], axis=1)
-        py = np.concatenate([np.where(fresh, self.y, np.nan).reshape(len(x), -1), wy], axis=1)
+        px = np.concatenate([self.x.reshape(len(x), -1), wx], axis=1)
+        py = np.concatenate([self.y.reshape(len(x), -1), wy], axis=1)
         dx, dy = px - x[:, None], py - y[:, None]
-        known = np.isfinite(dx)
+        dist = np.hypot(dx, dy)
+        recent = np.concatenate(
+            [np.broadcast_to(fresh, self.x.shape).reshape(len(x), -1), np.isfinite(wx)], axis=1
+        )
+        known = np.isfinite(dx) & (recent | (dist <= MEMORY_RADIUS))
         # Back to the robot frame now: range and bearing, and the coordinates along travel.
-        rho = np.where(known, np.hypot(dx, dy), np.inf)
+        rho = np.where(known, dist, np.inf)
         theta = np.arctan2(dy, dx) - phi[:, None]
         lo, hi = sweep_bounds(p, rho, np.where(known, theta, 0.0), known)
         self.bounds[0][i], self.bounds[1][i] = lo, hi

@@ -45,9 +45,23 @@ LIMIT_RATE = 2.5
 # rad/s²: a4 plans to stop turning at this angular deceleration before a tyre would sweep
 # into a point it sees (the reference's own free decay, C_φ/I = 54 /s, is far quicker).
 SWEEP_DECEL = 10.0
-# m: a4 keeps the tyres' circles this far from what they would sweep into; the sensors
-# sample a wall at points several cm apart, and the margin covers the wall between them.
-SWEEP_MARGIN = 0.025
+# m: a4 keeps the tyres' circles this far from what they would sweep into turning. The
+# memory samples a wall about every cm (a 3.6 cm circle between two such points reaches
+# 1.4 mm past them) and a reading's noise is 2 mm.
+SWEEP_MARGIN = 0.005
+# m: a4 stops before what it closes on with the room to turn on the spot and this much to
+# spare. It must exceed SWEEP_MARGIN: a robot held by this room (a stop overshot by a few
+# cm at speed, in a bend) must still be free to turn, or it is held both ways for good.
+PIVOT_MARGIN = 0.025
+
+
+# a4 held at rest both ways (its room ahead gone, the turn it is asked for blocked, the
+# sticks pushing forward) for HOLD_TIME backs off BACKOFF m at BACKOFF_FORCE N on its own,
+# then gives the sticks back: at speed it cannot always stop with the room to turn on the
+# spot (the sensors reach 28 cm ahead), and a robot held both ways stays held for good.
+HOLD_TIME = 0.3
+BACKOFF = 0.04
+BACKOFF_FORCE = 2.0
 
 
 @dataclass(frozen=True)
@@ -188,6 +202,8 @@ class RefState:
     scan: FloatArray | None = None
     travelled: FloatArray | None = None
     v_limit: FloatArray | None = None  # a4: the governor's limit speed at the last step, m/s
+    held: FloatArray | None = None  # a4: how long it has been held both ways, s
+    backoff: FloatArray | None = None  # a4: how far it is still to back off, m
 
     @classmethod
     def zeros(cls, b: int) -> RefState:
@@ -302,30 +318,37 @@ def path_gaps(
     p: RefParams, x: FloatArray, y: FloatArray, known: BoolArray
 ) -> tuple[FloatArray, FloatArray]:
     """a4's room ahead and behind (m, (B,) each; inf where nothing) from points (B, K) at
-    (x, y) in the robot frame: how far the nose (R from the centre) can travel straight
-    before it reaches the nearest point on its path, less the room to turn on the spot.
+    (x, y) in the robot frame: how far the robot can travel straight before its outline
+    comes within SWEEP_MARGIN of the nearest point it would meet, and before what it closes
+    on head-on with the room to turn on the spot.
 
-    On the path: ahead of the axle (behind it, for reversing) and within the outline's half
-    width of the line of travel (the body and the tyres, which sit behind the nose: a flat
-    nose at R is conservative for them), or within `p.band` of it and still ahead of the
-    nose (the margin, for steering errors; a point of the margin beside the robot is being
-    passed). A wall beside the path, as in a passage the robot fits through, does not count:
-    it is not what the robot closes on. Before what it closes on it keeps the room to turn
-    on the spot (the tyres' circles reach half_width from the centre, 9 cm beyond the nose),
-    asked for gradually over PIVOT_RAMP from the sensing edge, so that a point first seen
-    at range_max gives no less room than nothing did.
+    The outline is the body's circle (R) and the tyres' circles (L to each side): a point
+    beside the robot stops it where that circle would reach it, not where a flat nose at R
+    would (that held it beside an inner corner it was only passing, both ways). A point
+    ahead of the nose within `p.band` of the line of travel (the outline's half width and a
+    margin, for steering errors) is one it closes on: there it keeps the room to turn on
+    the spot (the tyres' circles reach half_width from the centre, 9 cm beyond the nose)
+    and PIVOT_MARGIN, asked for gradually over PIVOT_RAMP from the sensing edge, so that a
+    point first seen at range_max gives no less room than nothing did. A wall beside the
+    path, as in a passage the robot fits through, does not count.
     """
     side = np.abs(y)
-    pivot = max(p.half_width + SWEEP_MARGIN - p.body_radius, 0.0)
+    pivot = max(p.half_width + PIVOT_MARGIN - p.body_radius, 0.0)
+    big_l, tyre = p.wheel_circle_reach
+    body = p.body_radius + SWEEP_MARGIN
+    off_tyre = tyre * tyre - (side - big_l) ** 2
+    off_body = body * body - side * side
     out = []
     for sign, edge in ((1.0, p.sensing_edge[0]), (-1.0, p.sensing_edge[1])):
         along = sign * x
+        valid = known & (along >= 0.0)
         ahead = along - p.body_radius  # beyond the nose along travel
-        on_path = (
-            known & (along >= 0.0) & ((side <= p.half_width) | ((side <= p.band) & (ahead > 0.0)))
-        )
+        closing = valid & (side <= p.band) & (ahead > 0.0)
         extra = pivot * _clip((edge - ahead) / PIVOT_RAMP, 0.0, 1.0)
-        gap = np.where(on_path, ahead - extra, np.inf)
+        gap = np.where(closing, ahead - extra, np.inf)
+        hit = np.where(off_tyre > 0.0, np.sqrt(np.maximum(off_tyre, 0.0)), -np.inf)
+        hit = np.maximum(hit, np.where(off_body > 0.0, np.sqrt(np.maximum(off_body, 0.0)), -np.inf))
+        gap = np.minimum(gap, np.where(valid & (hit > -np.inf), along - hit, np.inf))
         out.append(gap.min(axis=1, initial=np.inf))
     return out[0], out[1]
 
@@ -344,7 +367,7 @@ def _band_room(p: RefParams, rg: _Ranges) -> tuple[FloatArray, FloatArray]:
     return rg.room_front, rg.room_rear
 
 
-def reference_step(
+def reference_step(  # noqa: PLR0915 (one step of the model, in the paper's order)
     p: RefParams,
     modes: Modes,
     state: RefState,
@@ -363,11 +386,16 @@ def reference_step(
     of the last scan (memory.py).
     """
     v = state.v
+    if _count(modes.governor):
+        # a4's hold leaves v a few 1e-21 m/s: that is at rest (its drive capped, its
+        # direction the sticks'), not travel forward against a reverse the backing asks for.
+        v = np.where(modes.governor & (np.abs(v) < 1e-9), 0.0, v)
     w = state.omega
     u_l = _clip(_finite_or_zero(np.asarray(stick_l, dtype=np.float64)), -1.0, 1.0)
     u_r = _clip(_finite_or_zero(np.asarray(stick_r, dtype=np.float64)), -1.0, 1.0)
     u_l *= p.stick_force
     u_r *= p.stick_force
+    u_l, u_r, backing = _backing(modes, state.backoff, u_l, u_r)
     u = u_l + u_r
 
     # Travel direction: sign of v; at rest the side the sticks push toward; no drive: none.
@@ -386,6 +414,8 @@ def reference_step(
     avoid = modes.avoidance
     # Eq. (3) steering, times the sign of travel so that it turns away in reverse too.
     steer = np.where(avoid, s * p.alpha * (inv_r - inv_l), 0.0)
+    if backing is not None:  # straight back: Eq. (3) in reverse would undo the turn it made
+        steer = np.where(backing, 0.0, steer)
     # Eq. (4) brake, a magnitude opposing travel; a4 has its governor in its place.
     brake = np.where(avoid & ~modes.governor, p.beta * (inv_l + inv_r), 0.0)
     scan, moved, v_limit = state.scan, state.travelled, state.v_limit
@@ -441,7 +471,67 @@ def reference_step(
     )
     if moved is not None:
         moved = moved + 0.5 * (v + v_new) * dt
-    return RefState(v=v_new, omega=w_new, scan=scan, travelled=moved, v_limit=v_limit), out
+    held: FloatArray | None = state.held
+    backoff: FloatArray | None = state.backoff
+    if _count(modes.governor):
+        held, backoff = _held(modes, v, v_new, w_inf, w_new, u, state, backing, dt)
+    return (
+        RefState(
+            v=v_new,
+            omega=w_new,
+            scan=scan,
+            travelled=moved,
+            v_limit=v_limit,
+            held=held,
+            backoff=backoff,
+        ),
+        out,
+    )
+
+
+def _backing(
+    modes: Modes, backoff: FloatArray | None, u_l: FloatArray, u_r: FloatArray
+) -> tuple[FloatArray, FloatArray, BoolArray | None]:
+    """The drive (N each side) of robots that a4 backs off (HOLD_TIME): while the sticks
+    still push forward, BACKOFF_FORCE back instead; and which robots those are."""
+    if backoff is None or not _count(backoff):
+        return u_l, u_r, None
+    backing = modes.governor & (backoff > 0.0) & (u_l + u_r > 0.0)
+    u_l = np.where(backing, -0.5 * BACKOFF_FORCE, u_l)
+    u_r = np.where(backing, -0.5 * BACKOFF_FORCE, u_r)
+    return u_l, u_r, backing
+
+
+def _held(
+    modes: Modes,
+    v: FloatArray,
+    v_new: FloatArray,
+    w_inf: FloatArray,
+    w_new: FloatArray,
+    u: FloatArray,
+    state: RefState,
+    backing: BoolArray | None,
+    dt: float,
+) -> tuple[FloatArray, FloatArray]:
+    """a4's time held both ways (s) and distance still to back off (m) after this step.
+
+    Held both ways: at rest with the sticks pushing forward, and the turn it is asked for
+    (w_inf: sticks and steering) blocked by the turning guard. A robot at a wall that is
+    not asked to turn is only held, and stays so."""
+    # At rest to within a µm/s: the governor's hold leaves v a few 1e-21 m/s, not 0.
+    rest = (np.abs(v) < 1e-6) & (np.abs(v_new) < 1e-6)
+    back = np.zeros_like(rest) if backing is None else backing
+    blocked = (np.abs(w_new) < 1e-3) & (np.abs(w_inf) > 0.05)
+    forward = modes.governor & rest & blocked & (u > 0.0)
+    held = np.where(forward | (back & rest), (0.0 if state.held is None else state.held) + dt, 0.0)
+    backoff = np.zeros_like(v) if state.backoff is None else state.backoff
+    backoff = np.where(back, np.maximum(backoff - np.abs(v_new) * dt, 0.0), backoff)
+    # Held that long: back off; held backing off as well (something behind): give the
+    # sticks back.
+    due = held >= HOLD_TIME
+    backoff = np.where(due, np.where(back, 0.0, BACKOFF), backoff)
+    held = np.where(due, 0.0, held)
+    return held, backoff
 
 
 # a4: the share of v̇max a turn's centripetal acceleration may take; v̇ keeps the rest,

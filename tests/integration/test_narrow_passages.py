@@ -70,7 +70,14 @@ def full_sticks(tmp_path_factory: pytest.TempPathFactory) -> str:
     return f"script:{path}"
 
 
-@pytest.mark.parametrize("name", ["doorway-045", "narrowing"])
+# Corridors at or below 0.6 m and the narrowing's 0.5 m waist: Eq. (4)'s brake holds a2, a3.
+HELD = {"corridor-060", "corridor-055", "corridor-050", "narrowing"}
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["corridor-065", "corridor-060", "corridor-055", "corridor-050", "doorway-045", "narrowing"],
+)
 def test_full_sticks_a4_passes_where_a2_a3_are_held_or_topple(name: str, full_sticks: str) -> None:
     rows = run(COURSES / f"{name}.yaml", [full_sticks], ["a2", "a3", "a4"])
     res = {r["condition"]: r for r in rows}
@@ -79,12 +86,12 @@ def test_full_sticks_a4_passes_where_a2_a3_are_held_or_topple(name: str, full_st
     assert not a4["contact"]
     assert not a4["toppled"]
     assert a4["peak"] <= 1.05  # |a| within 5 % of g cot δ
-    if name == "narrowing":  # the 0.5 m waist: Eq. (4)'s brake holds a2 and a3
+    if name in HELD:
         assert not res["a2"]["goal"]
         assert not res["a3"]["goal"]
 
 
-@pytest.mark.parametrize("name", ["corridor-060", "corridor-055", "narrowing"])
+@pytest.mark.parametrize("name", ["corridor-065", "corridor-060", "corridor-055", "narrowing"])
 def test_ten_operators_a4_reaches_the_goal_without_collision_or_tumble(name: str) -> None:
     rows = run(COURSES / f"{name}.yaml", [str(n) for n in NUMBERS], ["a2", "a4"])
     a4 = [r for r in rows if r["condition"] == "a4"]

@@ -316,6 +316,7 @@ def test_dead_end_full_sticks() -> None:
     next_ir = 0.0
     gov_prev = np.zeros(b)
     gov_jump = 0.0
+    held_at, backed = math.nan, 0.0  # where a4 first stood still, how far it backed off since
     for k in range(6000):
         if k * DT >= next_ir - 1e-12:  # new IR values every sensors.period
             ranges = wall_ahead_ranges(wall - x)
@@ -330,6 +331,10 @@ def test_dead_end_full_sticks() -> None:
         least = np.minimum(least, clear)
         gov_jump = max(gov_jump, float(np.abs(out.governor - gov_prev).max()))
         gov_prev = out.governor
+        if np.isnan(held_at) and k > 0 and abs(s.v[3]) < 1e-9:
+            held_at = float(x[3])
+        if not np.isnan(held_at):
+            backed = max(backed, held_at - float(x[3]))
     for i, c in enumerate(conds):
         print(
             f"dead end {c}: peak |v_dot| {peak[i]:.2f} m/s², least clearance {least[i]:.3f} m,"
@@ -345,8 +350,10 @@ def test_dead_end_full_sticks() -> None:
     assert least[3] > 0.02  # a4 never touches the wall
     assert peak[3] <= P.accel_limit * (1 + 1e-6)
     # ... and stands still in front of it, sticks still full (with most of the room to
-    # turn on the spot: from top speed the sensors see too little ahead for all of it).
+    # turn on the spot: from top speed the sensors see too little ahead for all of it);
+    # nothing asks it to turn, so it is not held both ways and does not back off.
     assert abs(s.v[3]) < 1e-9
+    assert backed < 1e-9
     assert least[3] > 0.05
     assert 0.9 < top[3] < 1.2  # governed well below a3's 1.6 m/s
     # A felt limit, not a jolt: the governor moves by little per step (Eq. 4's brake jumps
@@ -498,11 +505,16 @@ def test_a4_remembers_a_wall_while_turning_on_the_spot() -> None:
     before = (mem.bounds[0][0], mem.bounds[1][0])
     assert np.isfinite(before).any()
     motion, blind = 0.0, nothing(1)
-    for _ in range(1, 400):  # 4 m of tyre motion turning on the spot, seeing nothing now
+    for _ in range(1, 500):  # 5 m of tyre motion turning on the spot, seeing nothing now
         motion += 0.01
         mem.update(np.array([motion]), z, blind, z, z, z)
-    assert motion > 3 * MEMORY_PATH
+    assert motion > 1.9 * MEMORY_PATH
     assert (mem.bounds[0][0], mem.bounds[1][0]) == before
-    mem.update(np.array([motion + 0.01]), np.array([MEMORY_PATH + 0.01]), blind, z, z, z)
-    assert np.isinf(mem.bounds[0][0])  # travelled: forgotten
+    # Travelled MEMORY_PATH while still beside it (backing and filling): kept.
+    far = np.array([MEMORY_PATH + 0.01])
+    mem.update(np.array([motion + 0.01]), far, blind, z, z, z)
+    assert (mem.bounds[0][0], mem.bounds[1][0]) == before
+    # Travelled and gone from it: forgotten.
+    mem.update(np.array([motion + 0.02]), far, blind, np.array([1.0]), z, z)
+    assert np.isinf(mem.bounds[0][0])
     assert np.isinf(mem.bounds[1][0])
