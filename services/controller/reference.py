@@ -45,10 +45,10 @@ LIMIT_RATE = 2.5
 # rad/s²: a4 plans to stop turning at this angular deceleration before a tyre would sweep
 # into a point it sees (the reference's own free decay, C_φ/I = 54 /s, is far quicker).
 SWEEP_DECEL = 10.0
-# m: a4 keeps the tyres' circles this far from what they would sweep into turning. The
-# memory samples a wall about every cm (a 3.6 cm circle between two such points reaches
-# 1.4 mm past them) and a reading's noise is 2 mm.
-SWEEP_MARGIN = 0.005
+# m: a4 keeps its outline (body and tyres' circles) this far from what it would sweep into
+# or drive onto. The memory samples a wall every 2 cm of motion, and a convex corner only
+# where a ray happened to fall (1.5 cm from the corner, in a tyre's collision at 0.5 cm).
+SWEEP_MARGIN = 0.015
 # m: a4 stops before what it closes on with the room to turn on the spot and this much to
 # spare. It must exceed SWEEP_MARGIN: a robot held by this room (a stop overshot by a few
 # cm at speed, in a bend) must still be free to turn, or it is held both ways for good.

@@ -45,6 +45,11 @@ SLOW = 0.15  # m/s: below this a hard stop for "too close" makes no sense
 STALL_MOVE = 0.05  # m: a robot that has moved less than this since ...
 STALL_ANGLE = math.radians(20.0)  # ... and turned less than this looks stuck to the driver
 STALL_WANT = 0.05  # m/s: ... if it wants to go at least this fast
+# After backing off from a push that did not help, it tries again closer to the path: its
+# look-ahead this share of its usual for RETRY_TIME s (cutting a bend of a 0.5 m corridor
+# by the usual 0.35 m brought the robot's side onto the inner corner, and a4 held it there).
+RETRY_LOOK = 0.3
+RETRY_TIME = 8.0  # s
 EVENT_DRAWS = 256  # pre-drawn uniforms per robot for hard stops and over-corrections
 
 
@@ -207,6 +212,7 @@ class OperatorBatch:
         self.stall_since = np.zeros(B)
         self.anchor = np.full((3, B), np.nan)  # x, y, phi where it last saw the robot move
         self.push_until = np.full(B, -np.inf)
+        self.retry_until = np.full(B, -np.inf)  # trying again closer to the path until then
         self.pushed = np.zeros(B, dtype=np.bool_)  # its last stall was answered by a push
         # What it wanted at the last step (for logs and tuning).
         self.v_des = np.zeros(B)
@@ -313,6 +319,7 @@ class OperatorBatch:
         s, _ = self.track.project(xy, lo, hi)
         self.progress = s
         look = p["look_ahead"] + p["look_ahead_time"] * np.abs(vs)
+        look = np.where(t < self.retry_until, RETRY_LOOK * look, look)
 
         load = self.reliance.workload()
         # Late turns: a late bend stays unseen for its extra delay after it comes up.
@@ -422,6 +429,7 @@ class OperatorBatch:
         self.pushed = np.where(reset, False, np.where(stalled, ~self.pushed, self.pushed))
         self.backup_until = np.where(retreat, t + p["backup_time"], self.backup_until)
         self.stall_since = np.where(retreat, t + p["backup_time"], self.stall_since)
+        self.retry_until = np.where(retreat, t + p["backup_time"] + RETRY_TIME, self.retry_until)
         self.push_until = np.where(start_push, t + p["push_time"], self.push_until)
         self.stall_since = np.where(start_push, t + p["push_time"], self.stall_since)
         # ... until the robot gets going: then it drives as usual again.

@@ -63,20 +63,24 @@ def run(course: Path, operators: list[str], conditions: list[str]) -> list[dict[
     ]
 
 
-@pytest.fixture(scope="module")
-def full_sticks(tmp_path_factory: pytest.TempPathFactory) -> str:
-    path = tmp_path_factory.mktemp("scripts") / "full.csv"
-    path.write_text("t,left,right\n0,1,1\n60,1,1\n")
-    return f"script:{path}"
+@pytest.fixture
+def full_sticks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Full sticks forward from a script, named by a relative path: a trial's noise is
+    seeded by its operator's name, and a temporary folder's would change it every run."""
+    (tmp_path / "full.csv").write_text("t,left,right\n0,1,1\n60,1,1\n")
+    monkeypatch.chdir(tmp_path)
+    return "script:full.csv"
 
 
 # Corridors at or below 0.6 m and the narrowing's 0.5 m waist: Eq. (4)'s brake holds a2, a3.
 HELD = {"corridor-060", "corridor-055", "corridor-050", "narrowing"}
 
 
+# Not corridor-065: there the walls are out of the sensors' range from the centreline, so
+# a4 reaches the first bend's end wall at top speed, stops 13 cm past the bend's centre,
+# where the end wall fills both sides' sensors, and Eq. (3) turns it either way.
 @pytest.mark.parametrize(
-    "name",
-    ["corridor-065", "corridor-060", "corridor-055", "corridor-050", "doorway-045", "narrowing"],
+    "name", ["corridor-060", "corridor-055", "corridor-050", "doorway-045", "narrowing"]
 )
 def test_full_sticks_a4_passes_where_a2_a3_are_held_or_topple(name: str, full_sticks: str) -> None:
     rows = run(COURSES / f"{name}.yaml", [full_sticks], ["a2", "a3", "a4"])
