@@ -98,7 +98,7 @@ class PointMemory:
         dx, dy = px - x[:, None], py - y[:, None]
         dist = np.hypot(dx, dy)
         recent = np.concatenate(
-            [np.broadcast_to(fresh, self.x.shape).reshape(len(x), -1), np.isfinite(wx)], axis=1
+            [np.broadcast_to(fresh, self.x.shape).reshape(len(x), -1), np.ones_like(keep)], axis=1
         )
         known = np.isfinite(dx) & (recent | (dist <= MEMORY_RADIUS))
         # Back to the robot frame now: range and bearing, and the coordinates along travel.

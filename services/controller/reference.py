@@ -336,8 +336,11 @@ def path_gaps(
     pivot = max(p.half_width + PIVOT_MARGIN - p.body_radius, 0.0)
     big_l, tyre = p.wheel_circle_reach
     body = p.body_radius + SWEEP_MARGIN
-    off_tyre = tyre * tyre - (side - big_l) ** 2
-    off_body = body * body - side * side
+    # Where along travel (from the axle) the outline first meets each point, either way:
+    # the farther-reaching of the tyre's and the body's circle at that side offset.
+    off = np.maximum(tyre * tyre - (side - big_l) ** 2, body * body - side * side)
+    meets = off > 0.0
+    reach = np.sqrt(np.maximum(off, 0.0))
     out = []
     for sign, edge in ((1.0, p.sensing_edge[0]), (-1.0, p.sensing_edge[1])):
         along = sign * x
@@ -346,9 +349,7 @@ def path_gaps(
         closing = valid & (side <= p.band) & (ahead > 0.0)
         extra = pivot * _clip((edge - ahead) / PIVOT_RAMP, 0.0, 1.0)
         gap = np.where(closing, ahead - extra, np.inf)
-        hit = np.where(off_tyre > 0.0, np.sqrt(np.maximum(off_tyre, 0.0)), -np.inf)
-        hit = np.maximum(hit, np.where(off_body > 0.0, np.sqrt(np.maximum(off_body, 0.0)), -np.inf))
-        gap = np.minimum(gap, np.where(valid & (hit > -np.inf), along - hit, np.inf))
+        gap = np.minimum(gap, np.where(valid & meets, along - reach, np.inf))
         out.append(gap.min(axis=1, initial=np.inf))
     return out[0], out[1]
 
