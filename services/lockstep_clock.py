@@ -18,6 +18,7 @@ tick stamps of what they use, so a broken ordering is an error, not a silent dif
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -26,6 +27,8 @@ from schemas.errors import MrcError
 from schemas.messages import ClockTick, TickDone
 from schemas.topics import alive_key, alive_wildcard, parse_alive, topic
 from services.runner import Node, StopFlag, TopicPublisher
+
+log = logging.getLogger(__name__)
 
 
 class LockstepError(MrcError):
@@ -48,6 +51,7 @@ class LockstepMaster:
         timeout: float = 10.0,
         inputs_ready: Callable[[int], bool] | None = None,
         data_participants: tuple[str, ...] = (),
+        stall_timeout: float = 120.0,
     ) -> None:
         self.group = group
         # Data participants: a tick is also complete only when `inputs_ready(k)` (the
@@ -56,7 +60,8 @@ class LockstepMaster:
         self.data_participants = data_participants
         self.participants = dict(participants)  # service -> period in ticks
         self.dt = dt
-        self.timeout = timeout
+        self.timeout = timeout  # s without a tick before a participant that is gone fails it
+        self.stall_timeout = max(stall_timeout, timeout)  # ... one still alive
         self._node = node
         self._lock = threading.Lock()
         self._done: dict[str, int] = {}
@@ -150,26 +155,65 @@ class LockstepMaster:
         self._step(k + 1)
 
     def run(self, advance: Callable[[int], bool], stop: StopFlag) -> None:
-        """Tick from 0 until `advance` says stop, `stop` is set, or a participant is late."""
+        """Tick from 0 until `advance` says stop, `stop` is set, or a participant is late:
+        gone (its liveliness token dropped) for `timeout` s, or alive but silent for
+        `stall_timeout` s. Lockstep has no real-time need: a participant that is only slow
+        (a loaded machine, real-time neighbours holding the cores) is waited for."""
+        alive: set[str] = set()
+        lock = threading.Lock()
+
+        def on_alive(key: str, up: bool) -> None:
+            parsed = parse_alive(key)
+            if parsed is not None:
+                with lock:
+                    (alive.add if up else alive.discard)(parsed[1])
+
+        handle = self._node.bus.watch_alive(alive_wildcard(self.group), on_alive)
+        try:
+            self._run(advance, stop, alive, lock)
+        finally:
+            handle.close()
+
+    def _run(
+        self, advance: Callable[[int], bool], stop: StopFlag, alive: set[str], lock: threading.Lock
+    ) -> None:
         self._advance = advance
         with self._lock:
             self._k = 0
         self._step(0)
-        seen, since = -1, time.monotonic()
+        seen, since, warned = -1, time.monotonic(), False
         while not self._finished.wait(0.05):
             if stop:
                 self._finished.set()
                 break
             if self._ticks != seen:
-                seen, since = self._ticks, time.monotonic()
-            elif time.monotonic() - since > self.timeout:
-                with self._lock:
-                    k = self._k
-                    late = [s for s in self.due(k) if self._done.get(s, -1) < k]
+                seen, since, warned = self._ticks, time.monotonic(), False
+                continue
+            idle = time.monotonic() - since
+            if idle <= self.timeout:
+                continue
+            with self._lock:
+                k = self._k
+                late = [s for s in self.due(k) if self._done.get(s, -1) < k]
+                if self.inputs_ready is not None and not self.inputs_ready(k):
+                    late += self.data_participants
+            with lock:
+                gone = [s for s in late if s not in alive]
+            if gone or idle > self.stall_timeout:
+                limit, why = (self.timeout, "gone") if gone else (self.stall_timeout, "alive")
                 raise LockstepError(
                     f"lockstep group {self.group}: no done for tick {k} from "
-                    f"{', '.join(late)} within {self.timeout} s"
+                    f"{', '.join(gone or late)} within {limit} s ({why})"
                 )
+            if not warned:
+                log.warning(
+                    "lockstep group %s: waiting %.0f s for tick %d from %s (alive)",
+                    self.group,
+                    idle,
+                    k,
+                    ", ".join(late),
+                )
+                warned = True
         if self._error is not None:
             raise self._error
 

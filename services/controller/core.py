@@ -154,9 +154,12 @@ class ControllerBatch:
             along = np.where(np.isfinite(along), along, 0.0)
             turn = self.ref_params.half_track * np.abs(odom.omega) * dt
             turn = np.where(np.isfinite(turn), turn, 0.0)
+            if ok is not None:
+                # A robot not stepped (no real counts yet) has not moved either.
+                along, turn = np.where(ok, along, 0.0), np.where(ok, turn, 0.0)
             self.motion = self.motion + along + turn
             self.travel = self.travel + along
-            self.memory.update(self.motion, self.travel, ranges, odom.x, odom.y, odom.phi)
+            self.memory.update(self.motion, self.travel, ranges, odom.x, odom.y, odom.phi, ok)
             bounds, gaps = self.memory.bounds, self.memory.gaps
         ref, out = reference_step(
             self.ref_params, modes, ref, sticks[:, 0], sticks[:, 1], ranges, dt, bounds, gaps

@@ -21,6 +21,7 @@ from services.controller.reference import RefParams, path_gaps, sweep_bounds
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
+BoolArray = npt.NDArray[np.bool_]
 
 MEMORY_PATH = 2.5  # m the centre travelled (|v| integrated): what it saw longer ago is forgotten
 MEMORY_STEP = 0.02  # m of motion (|v| + L|ω|) between two remembered scans (at rest: none)
@@ -43,7 +44,7 @@ class PointMemory:
         self.stamp = np.full((k, self.slots), -np.inf)  # the travel (m) when each was seen
         self.head = np.full(k, -1, dtype=np.intp)
         self.last = np.full(k, -np.inf)  # motion at the last scan remembered
-        self._key: bytes | None = None
+        self._seen = np.full((k, n), np.nan)  # the scan each last looked at
         self._evaluated = np.full(b, -np.inf)  # motion at the last evaluation
         self.bounds = (np.full(b, -np.inf), np.full(b, np.inf))
         self.gaps = (np.full(b, np.inf), np.full(b, np.inf))
@@ -56,21 +57,30 @@ class PointMemory:
         x: FloatArray,
         y: FloatArray,
         phi: FloatArray,
+        active: BoolArray | None = None,
     ) -> None:
         """Take a new scan (if `ranges` changed) seen from pose (x, y, phi) after `motion` m
         of motion (|v| + L|ω|) and `travel` m of the centre's travel (|v|), and from
         everything remembered set `bounds`, a4's bounds on ω (rad/s, (B,) each), and
         `gaps`, its room ahead and behind (m, `path_gaps`); between scans they stay until
-        the robot has moved MEMORY_EVAL."""
-        r = np.asarray(ranges, dtype=np.float64)
-        key = r.tobytes()
-        moved = motion[self.rows] - self._evaluated[self.rows] >= MEMORY_EVAL
-        if key == self._key and not moved.any():
+        the robot has moved MEMORY_EVAL. `active` (B,): robots whose pose and scan are real
+        this step (default all); the others are left as they are."""
+        p = self.p
+        r = np.asarray(ranges, dtype=np.float64)[self.rows]
+        # Each robot on its own scan and its own motion: a robot's bounds must not depend on
+        # what the others in its batch do (a distributed controller runs one robot alone).
+        same = (r == self._seen) | (np.isnan(r) & np.isnan(self._seen))
+        due = ~same.all(axis=1)
+        due |= motion[self.rows] - self._evaluated[self.rows] >= MEMORY_EVAL
+        if active is not None:
+            due &= np.asarray(active, dtype=np.bool_)[self.rows]
+        if not due.any():
             return
-        self._key = key
-        self._evaluated[self.rows] = motion[self.rows]
-        p, i = self.p, self.rows
-        r, x, y, phi, motion, travel = r[i], x[i], y[i], phi[i], motion[i], travel[i]
+        j = np.flatnonzero(due)  # rows of the memory (of k) looked at now
+        i = self.rows[j]  # the same robots, rows of the batch (of b)
+        self._seen[j] = r[j]
+        self._evaluated[i] = motion[i]
+        r, x, y, phi, motion, travel = r[j], x[i], y[i], phi[i], motion[i], travel[i]
         cx, cy = p.sensor_xy
         seen = np.isfinite(r)
         reach = p.body_radius + np.where(seen, np.maximum(r, p.range_min), np.nan)
@@ -80,25 +90,30 @@ class PointMemory:
         # This scan in the odometry frame, once: remembered, and looked at now.
         wx = np.where(keep, x[:, None] + c * lx - s * ly, np.nan)
         wy = np.where(keep, y[:, None] + s * lx + c * ly, np.nan)
-        add = np.flatnonzero(motion - self.last >= MEMORY_STEP)
-        if add.size:
+        new = motion - self.last[j] >= MEMORY_STEP
+        if new.any():
+            add = j[new]
             self.head[add] = (self.head[add] + 1) % self.slots
             h = self.head[add]
-            self.x[add, h] = wx[add]
-            self.y[add, h] = wy[add]
-            self.stamp[add, h] = travel[add]
-            self.last[add] = motion[add]
+            self.x[add, h] = wx[new]
+            self.y[add, h] = wy[new]
+            self.stamp[add, h] = travel[new]
+            self.last[add] = motion[new]
         # What it remembers and what it sees now (a scan not kept still counts this once):
         # what it saw within MEMORY_PATH of travel, and anything older it is still beside
         # (a robot backing and filling at a corner travels metres there, and must not
         # forget the corner it has not left).
-        fresh = (self.stamp >= travel[:, None] - MEMORY_PATH)[:, :, None]
-        px = np.concatenate([self.x.reshape(len(x), -1), wx], axis=1)
-        py = np.concatenate([self.y.reshape(len(x), -1), wy], axis=1)
+        whole = j.size == len(self.rows)  # all of them: views, not copies
+        mx = self.x if whole else self.x[j]
+        my = self.y if whole else self.y[j]
+        stamp = self.stamp if whole else self.stamp[j]
+        fresh = (stamp >= travel[:, None] - MEMORY_PATH)[:, :, None]
+        px = np.concatenate([mx.reshape(len(x), -1), wx], axis=1)
+        py = np.concatenate([my.reshape(len(x), -1), wy], axis=1)
         dx, dy = px - x[:, None], py - y[:, None]
         dist = np.hypot(dx, dy)
         recent = np.concatenate(
-            [np.broadcast_to(fresh, self.x.shape).reshape(len(x), -1), np.ones_like(keep)], axis=1
+            [np.broadcast_to(fresh, mx.shape).reshape(len(x), -1), np.ones_like(keep)], axis=1
         )
         known = np.isfinite(dx) & (recent | (dist <= MEMORY_RADIUS))
         # Back to the robot frame now: range and bearing, and the coordinates along travel.

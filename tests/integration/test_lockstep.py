@@ -17,8 +17,9 @@ from schemas.config import Config
 from schemas.messages import IrScan, Message, RunEvent, StickInput, TruthState
 from schemas.topics import TOPICS
 from services.inprocess import run_inprocess
+from services.trial import TrialSpec
 from tests.support.procs import start_router
-from tests.support.trials import LockstepRun, run_lockstep_trial, short_spec
+from tests.support.trials import BEND_COURSE, LockstepRun, run_lockstep_trial, short_spec
 
 pytestmark = pytest.mark.slow
 
@@ -50,6 +51,21 @@ def runs(cfg: Config) -> Iterator[dict[str, LockstepRun]]:
             raise errors[0]
         assert set(out) == set(ROBOTS), "a lockstep trial did not finish"
         yield out
+    finally:
+        router.stop()
+        router.kill()
+
+
+def bend_spec(operator: str = "10", condition: str = "a4", robot: str = "r7bend") -> TrialSpec:
+    return short_spec(operator, condition, SEED, robot, f"bend-{robot}", course=BEND_COURSE)
+
+
+@pytest.fixture(scope="module")
+def bend_run(cfg: Config) -> Iterator[LockstepRun]:
+    """a4 (operator 10, seed 7) through a narrow bend, where its memory bounds it."""
+    router, endpoint = start_router()
+    try:
+        yield run_lockstep_trial(endpoint, bend_spec(), cfg, group="ls-bend")
     finally:
         router.stop()
         router.kill()
@@ -143,6 +159,35 @@ def test_inprocess_equals_distributed(cfg: Config, runs: dict[str, LockstepRun])
     assert all(math.isfinite(x) for _, x, _ in distributed)
     # The trial went somewhere: the robot crossed the goal line.
     assert distributed[-1][1] >= 1.8
+
+
+def test_a4_in_a_bend_in_process_among_others_equals_distributed_alone(
+    cfg: Config, bend_run: LockstepRun
+) -> None:
+    """a4's memory and turning guard look at each robot's own scans and motion only: the
+    robot alone in its controller process drives exactly as it does in process beside
+    robots in other conditions, whose scans change on ticks where its own do not."""
+    target = bend_spec()
+    others = [bend_spec("8", "a4", "n8"), bend_spec("6", "a1", "n6"), bend_spec("3", "a2", "n3")]
+    outcomes = run_inprocess(cfg, [others[0], target, *others[1:]], keep_truth=True)
+    outcome = outcomes[1]
+    assert outcome.spec == target
+    assert (
+        (outcome.ended, outcome.end_t)
+        == (bend_run.end.kind, bend_run.end.t)
+        == (
+            "goal",
+            outcome.end_t,
+        )
+    )
+    truth = [m for m in bend_run.of("truth", target.robot) if isinstance(m, TruthState)]
+    distributed = [(m.t, m.x, m.y) for m in truth]
+    inprocess = [(float(p["t"]), float(p["x"]), float(p["y"])) for p in outcome.truth]
+    assert len(inprocess) == len(distributed)
+    for i, (p, q) in enumerate(zip(inprocess, distributed, strict=True)):
+        assert p == q, f"truth {i}: in-process {p} vs distributed {q}"
+    # It went round the bend: the goal line is across the corridor after it.
+    assert distributed[-1][2] >= 1.2
 
 
 def test_run_events_carry_the_trial(runs: dict[str, LockstepRun]) -> None:

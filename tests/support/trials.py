@@ -43,6 +43,20 @@ walls:
   - [[-0.5, -{HALF_WIDTH}], [-0.5, {HALF_WIDTH}]]
 centreline: [[0.0, 0.0], [3.0, 0.0]]
 """
+# A bend narrow enough for a4's memory and turning guard to take part (walls within its
+# reach): 0.6 m wide, 1.2 m straight, a left bend, 1.2 m to the goal line.
+BEND_COURSE = """\
+name: bend
+description: 0.6 m wide corridor with one left bend
+time_limit: 30.0
+start: {x: 0.0, y: 0.0, phi: 0.0}
+goal: [[1.2, 1.2], [1.8, 1.2]]
+walls:
+  - [[-0.5, 0.3], [1.2, 0.3], [1.2, 1.6]]
+  - [[-0.5, -0.3], [1.8, -0.3], [1.8, 1.6]]
+  - [[-0.5, -0.3], [-0.5, 0.3]]
+centreline: [[0.0, 0.0], [1.5, 0.0], [1.5, 1.6]]
+"""
 END_KINDS = ("goal", "timeout", "abort")
 
 
@@ -69,16 +83,17 @@ def short_spec(
     seed: int = 7,
     robot: str = "r7",
     run_id: str = "short-run",
+    course: str = SHORT_COURSE,
 ) -> TrialSpec:
-    """A trial on the short course."""
+    """A trial on the short course (or another course's text)."""
     assert condition in ("a1", "a2", "a3", "a4")
     return TrialSpec(
         run_id=run_id,
         robot=robot,
         operator=operator,
         condition=condition,  # type: ignore[arg-type]
-        course_name="short",
-        course_text=SHORT_COURSE,
+        course_name="short" if course == SHORT_COURSE else "bend",
+        course_text=course,
         seed=seed,
     )
 

@@ -6,6 +6,7 @@ tick; wait_alive names the missing tokens' keys."""
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -272,3 +273,46 @@ def test_wait_alive_returns_when_stopped() -> None:
     stop = StopFlag()
     stop.set()
     master.wait_alive(stop, timeout=0.1)  # no error: a stop is not a missing token
+
+
+def test_a_slow_participant_that_is_alive_is_waited_for() -> None:
+    """Past `timeout`, a participant whose liveliness token is up is only slow (a loaded
+    machine): the master waits for its done and goes on; it gives up on it only after
+    `stall_timeout`, and at once (after `timeout`) once its token has dropped."""
+    bus = MemoryBus()
+    master = LockstepMaster(
+        node(bus, "sim"), GROUP, {"slow": 1}, DT, timeout=0.2, stall_timeout=60.0
+    )
+    token = bus.token(alive_key("slow", GROUP))
+    clocks = Clocks(bus)
+    with running(master, last=5) as run:
+        wait_until(lambda: clocks.ticks == [0], 30.0, "tick 0")
+        # Silent for over twice the timeout: one that is gone would have failed the run.
+        quiet = time.monotonic() + 0.5
+        while time.monotonic() < quiet:
+            assert not run.errors, run.errors
+            assert run.thread.is_alive()
+            time.sleep(0.01)
+        assert clocks.ticks == [0]
+        for k in range(3):
+            done(bus, "slow", k, k)
+        wait_until(lambda: clocks.ticks == [0, 1, 2, 3], 30.0, "ticks 1-3 after the late done")
+        token.close()  # it dies before answering tick 3
+        wait_until(lambda: not run.thread.is_alive(), 30.0, "run() to give up")
+    (err,) = run.errors
+    assert isinstance(err, LockstepError)
+    assert "no done for tick 3 from slow within 0.2 s (gone)" in str(err)
+
+
+def test_a_participant_alive_but_silent_past_the_stall_timeout_fails_the_run() -> None:
+    bus = MemoryBus()
+    master = LockstepMaster(
+        node(bus, "sim"), GROUP, {"hung": 1}, DT, timeout=0.1, stall_timeout=0.4
+    )
+    token = bus.token(alive_key("hung", GROUP))
+    with running(master) as run:
+        wait_until(lambda: not run.thread.is_alive(), 30.0, "run() to give up")
+    token.close()
+    (err,) = run.errors
+    assert isinstance(err, LockstepError)
+    assert "no done for tick 0 from hung within 0.4 s (alive)" in str(err)

@@ -518,3 +518,55 @@ def test_a4_remembers_a_wall_while_turning_on_the_spot() -> None:
     mem.update(np.array([motion + 0.02]), far, blind, np.array([1.0]), z, z)
     assert np.isinf(mem.bounds[0][0])
     assert np.isinf(mem.bounds[1][0])
+
+
+def test_a4_memory_of_a_robot_does_not_depend_on_the_others_in_its_batch() -> None:
+    """A robot's bounds and room change when its own scan changes or it has moved
+    MEMORY_EVAL, never because another robot of the batch moved or saw something: the
+    same robot alone and beside a busy neighbour gets the same numbers at every step (a
+    distributed controller runs it alone, the in-process runner in a batch)."""
+    from services.controller.memory import MEMORY_EVAL, PointMemory
+
+    rng = np.random.default_rng(3)
+    alone, batch = PointMemory(P, np.array([0]), 1), PointMemory(P, np.array([0, 1]), 2)
+    wall = nothing(1)
+    wall[0, 0], wall[0, 1] = 0.05, 0.08  # a wall ahead and to one side, the same all along
+    step = MEMORY_EVAL / 4  # it creeps: alone it is looked at again every fourth step
+    looked, last = 0, None
+    for k in range(40):
+        x, phi, motion = np.array([k * step]), np.array([0.01 * k]), np.array([k * step])
+        mem = (motion, motion, wall, x, np.zeros(1), phi)
+        alone.update(*mem)
+        other = nothing(1)
+        other[0, :] = rng.uniform(0.03, 0.2, other.shape[1])  # a new scan at every step
+        both = [
+            np.concatenate([a, b])
+            for a, b in zip(
+                mem, (motion + k, motion + k, other, x + 1.0, np.ones(1), -phi), strict=True
+            )
+        ]
+        batch.update(*both)
+        mine = (alone.bounds[0][0], alone.bounds[1][0], alone.gaps[0][0], alone.gaps[1][0])
+        assert mine == (batch.bounds[0][0], batch.bounds[1][0], batch.gaps[0][0], batch.gaps[1][0])
+        looked += mine != last
+        last = mine
+    # The test can tell: the robot's numbers do change as it creeps, at its own steps only.
+    assert 5 <= looked <= 40 // 4 + 1
+    assert np.isfinite(last[:3]).all()  # bounded both ways, a wall ahead (none behind)
+
+
+def test_a4_memory_leaves_a_robot_without_a_real_reading_as_it_was() -> None:
+    """A robot whose counts are not a real reading yet (`active` False) is not looked at:
+    its scan and pose that step are placeholders."""
+    from services.controller.memory import PointMemory
+
+    mem = PointMemory(P, np.array([0, 1]), 2)
+    seen = nothing(2)
+    seen[:, 0] = 0.04
+    z = np.zeros(2)
+    mem.update(z, z, seen, z, z, z, np.array([True, False]))
+    assert np.isfinite(mem.bounds[0][0]) or np.isfinite(mem.bounds[1][0])
+    assert np.isinf(mem.bounds[0][1])
+    assert np.isinf(mem.bounds[1][1])
+    assert np.isinf(mem.gaps[0][1])
+    assert np.isinf(mem.gaps[1][1])
