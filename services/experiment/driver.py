@@ -324,9 +324,7 @@ class Study:
         args += ["--course", self.s.course]
         if self.s.hide_condition:
             args.append("--hide-condition")
-        # A person's stick source, as the synthetic one is: a console starved by the
-        # real-time services beside it lets the sticks go stale mid-trial.
-        child = self._start(f"console-{person}", *args, *self._rt())
+        child = self._start(f"console-{person}", *args)
         self._consoles[person] = child
         found: list[str] = []
 
