@@ -62,6 +62,11 @@ PIVOT_MARGIN = 0.025
 HOLD_TIME = 0.3
 BACKOFF = 0.04
 BACKOFF_FORCE = 2.0
+# A robot that comes to rest inside the room to turn on the spot of what it closes on head-on
+# (from top speed the sensors see too late for all of it) backs off the shortfall and RESTORE
+# more at once, sticks still forward, if the shortfall exceeds RESTORE: in a bend it
+# overshot, the turn the corridor asks for is otherwise blocked by the wall it turns toward.
+RESTORE = 0.005
 
 
 @dataclass(frozen=True)
@@ -202,6 +207,7 @@ class RefState:
     scan: FloatArray | None = None
     travelled: FloatArray | None = None
     v_limit: FloatArray | None = None  # a4: the governor's limit speed at the last step, m/s
+    # (negative: for travel in reverse)
     held: FloatArray | None = None  # a4: how long it has been held both ways, s
     backoff: FloatArray | None = None  # a4: how far it is still to back off, m
 
@@ -421,10 +427,13 @@ def reference_step(  # noqa: PLR0915 (one step of the model, in the paper's orde
     brake = np.where(avoid & ~modes.governor, p.beta * (inv_l + inv_r), 0.0)
     scan, moved, v_limit = state.scan, state.travelled, state.v_limit
     if _count(modes.governor):
-        force_gov, scan, moved, v_limit = _a4_governor(p, state, rg, ranges, remembered, v, fwd, dt)
+        force_gov, scan, moved, v_limit, room = _a4_governor(
+            p, state, rg, ranges, remembered, v, fwd, dt
+        )
         gov = np.where(modes.governor & (s != 0.0), force_gov, 0.0)
     else:
         gov = np.zeros_like(v)
+        room = None
 
     brake, gov = _at_rest(v, u, brake, gov)
     forcing = u - s * (brake + gov)  # held over the step
@@ -475,7 +484,7 @@ def reference_step(  # noqa: PLR0915 (one step of the model, in the paper's orde
     held: FloatArray | None = state.held
     backoff: FloatArray | None = state.backoff
     if _count(modes.governor):
-        held, backoff = _held(modes, v, v_new, w_inf, w_new, u, state, backing, dt)
+        held, backoff = _held(modes, v, v_new, w_inf, w_new, (u_l, u_r), state, backing, room, dt)
     return (
         RefState(
             v=v_new,
@@ -509,9 +518,10 @@ def _held(
     v_new: FloatArray,
     w_inf: FloatArray,
     w_new: FloatArray,
-    u: FloatArray,
+    sticks: tuple[FloatArray, FloatArray],
     state: RefState,
     backing: BoolArray | None,
+    room: FloatArray | None,
     dt: float,
 ) -> tuple[FloatArray, FloatArray]:
     """a4's time held both ways (s) and distance still to back off (m) after this step.
@@ -519,6 +529,8 @@ def _held(
     Held both ways: at rest with the sticks pushing forward, and the turn it is asked for
     (w_inf: sticks and steering) blocked by the turning guard. A robot at a wall that is
     not asked to turn is only held, and stays so."""
+    u_l, u_r = sticks
+    u = u_l + u_r
     # At rest to within a µm/s: the governor's hold leaves v a few 1e-21 m/s, not 0.
     rest = (np.abs(v) < 1e-6) & (np.abs(v_new) < 1e-6)
     back = np.zeros_like(rest) if backing is None else backing
@@ -532,6 +544,15 @@ def _held(
     due = held >= HOLD_TIME
     backoff = np.where(due, np.where(back, 0.0, BACKOFF), backoff)
     held = np.where(due, 0.0, held)
+    if room is not None:
+        # Come to rest from travel forward short of the room to turn on the spot (RESTORE):
+        # back off what it lacks. Only then: turning on the spot, the room it keeps for
+        # turning shrinks and grows as the wall's bearing does.
+        stopped = (v > 0.0) & (np.abs(v_new) < 1e-6)
+        straight = u > 0.5 * (np.abs(u_l) + np.abs(u_r))  # pushed ahead, not turned round
+        short = modes.governor & stopped & straight & ~back & (room < -RESTORE)
+        short &= backoff <= 0.0
+        backoff = np.where(short, RESTORE - room, backoff)
     return held, backoff
 
 
@@ -583,9 +604,9 @@ def _a4_governor(
     v: FloatArray,
     fwd: BoolArray,
     dt: float,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """a4's governor force (N) and the state it carries: this scan, the distance moved
-    since it (m) and the limit speed (m/s)."""
+    since it (m) and the limit speed (m/s); and the room ahead (m, `path_gaps`)."""
     front, rear = _band_room(p, rg)
     # Dead reckoning between scans: the room shrinks by what the robot has moved (what it
     # remembers is looked at again every few mm of motion: memory.py).
@@ -603,7 +624,7 @@ def _a4_governor(
     if remembered is not None:
         front, rear = np.minimum(front, remembered[0]), np.minimum(rear, remembered[1])
     force, v_limit = _governor(p, v, front, rear, fwd, state.v_limit, dt)
-    return force, r, moved, v_limit
+    return force, r, moved, v_limit, front
 
 
 def _governor(
@@ -621,15 +642,20 @@ def _governor(
     room = np.where(fwd, room_front, room_rear)
     v_lim = governor_limit(p, room - p.governor_margin)
     if last is not None:
+        # The limit carries its direction in its sign: it moves gradually while the robot
+        # goes one way, and is the new way's own when it turns back (a robot backing off
+        # must not drive forward again on the room it had behind it).
         step = LIMIT_RATE * p.accel_limit * dt
-        v_lim = _clip(v_lim, last - step, last + step)
+        same = np.signbit(last) != fwd
+        before = np.abs(last)
+        v_lim = np.where(same, _clip(v_lim, before - step, before + step), v_lim)
     width = p.governor_width
     # At the limit speed the force already matches full sticks, so that no drive creeps
     # on where the limit is 0 (a softplus alone would leave a few cm/s).
     hold = math.log(math.expm1(2.0 * p.stick_force / (p.governor_gain * width)))
     over = (np.abs(v) - v_lim) / width + hold
     out: FloatArray = p.governor_gain * width * np.logaddexp(0.0, over)
-    return out, v_lim
+    return out, np.copysign(v_lim, np.where(fwd, 1.0, -1.0))
 
 
 def sweep_bounds(

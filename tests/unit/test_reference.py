@@ -13,6 +13,8 @@ from hypothesis.extra import numpy as hnp
 from schemas.config import Config
 from schemas.errors import ConfigError
 from services.controller.reference import (
+    PIVOT_MARGIN,
+    RESTORE,
     FloatArray,
     Modes,
     RefOutput,
@@ -317,7 +319,7 @@ def test_dead_end_full_sticks() -> None:
     gov_prev = np.zeros(b)
     gov_jump = 0.0
     held_at, backed = math.nan, 0.0  # where a4 first stood still, how far it backed off since
-    for k in range(6000):
+    for k in range(8000):
         if k * DT >= next_ir - 1e-12:  # new IR values every sensors.period
             ranges = wall_ahead_ranges(wall - x)
             next_ir += CFG.sensors.period
@@ -329,9 +331,10 @@ def test_dead_end_full_sticks() -> None:
         clear = wall - x - P.body_radius
         hit_speed = np.where(np.isnan(hit_speed) & (clear <= 0), s.v, hit_speed)
         least = np.minimum(least, clear)
-        gov_jump = max(gov_jump, float(np.abs(out.governor - gov_prev).max()))
+        if np.isnan(held_at):  # the approach (backing off, the sticks give way to 2 N)
+            gov_jump = max(gov_jump, float(np.abs(out.governor - gov_prev).max()))
         gov_prev = out.governor
-        if np.isnan(held_at) and k > 0 and abs(s.v[3]) < 1e-9:
+        if np.isnan(held_at) and k > 0 and abs(s.v[3]) < 1e-6:
             held_at = float(x[3])
         if not np.isnan(held_at):
             backed = max(backed, held_at - float(x[3]))
@@ -349,11 +352,14 @@ def test_dead_end_full_sticks() -> None:
     assert hit_speed[2] > 0.8  # ... but reaches the wall at speed
     assert least[3] > 0.02  # a4 never touches the wall
     assert peak[3] <= P.accel_limit * (1 + 1e-6)
-    # ... and stands still in front of it, sticks still full (with most of the room to
-    # turn on the spot: from top speed the sensors see too little ahead for all of it);
-    # nothing asks it to turn, so it is not held both ways and does not back off.
+    # ... and stands still in front of it, sticks still full. From top speed the sensors
+    # see too little ahead to stop with all of the room to turn on the spot: it comes to
+    # rest short of it, backs off what it lacks (and RESTORE), and holds there.
+    pivot = P.half_width + PIVOT_MARGIN
     assert abs(s.v[3]) < 1e-9
-    assert backed < 1e-9
+    assert wall - held_at < pivot - RESTORE
+    assert backed > 0.0
+    assert pivot <= wall - x[3] <= pivot + RESTORE + 0.005
     assert least[3] > 0.05
     assert 0.9 < top[3] < 1.2  # governed well below a3's 1.6 m/s
     # A felt limit, not a jolt: the governor moves by little per step (Eq. 4's brake jumps
