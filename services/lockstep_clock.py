@@ -35,6 +35,24 @@ class LockstepError(MrcError):
     """A lockstep participant did not finish a tick in time, or the clock stopped."""
 
 
+class _Alive:
+    """The services of a group whose liveliness tokens are up (a watch_alive callback)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._names: set[str] = set()
+
+    def __call__(self, key: str, up: bool) -> None:
+        parsed = parse_alive(key)
+        if parsed is not None:
+            with self._lock:
+                (self._names.add if up else self._names.discard)(parsed[1])
+
+    def names(self) -> set[str]:
+        with self._lock:
+            return set(self._names)
+
+
 class LockstepMaster:
     """The clock side: publish tick k, then wait for every participant due at k.
 
@@ -81,22 +99,12 @@ class LockstepMaster:
 
     def wait_alive(self, stop: StopFlag, timeout: float = 30.0) -> None:
         """Block until every participant's liveliness token is up (they are subscribed)."""
-        alive: set[str] = set()
-        lock = threading.Lock()
-
-        def on_alive(key: str, up: bool) -> None:
-            parsed = parse_alive(key)
-            if parsed is None:
-                return
-            with lock:
-                (alive.add if up else alive.discard)(parsed[1])
-
-        handle = self._node.bus.watch_alive(alive_wildcard(self.group), on_alive)
+        alive = _Alive()
+        handle = self._node.bus.watch_alive(alive_wildcard(self.group), alive)
         try:
             deadline = time.monotonic() + timeout
             while not stop:
-                with lock:
-                    missing = sorted({*self.participants, *self.data_participants} - alive)
+                missing = sorted({*self.participants, *self.data_participants} - alive.names())
                 if not missing:
                     return
                 if time.monotonic() > deadline:
@@ -159,24 +167,14 @@ class LockstepMaster:
         gone (its liveliness token dropped) for `timeout` s, or alive but silent for
         `stall_timeout` s. Lockstep has no real-time need: a participant that is only slow
         (a loaded machine, real-time neighbours holding the cores) is waited for."""
-        alive: set[str] = set()
-        lock = threading.Lock()
-
-        def on_alive(key: str, up: bool) -> None:
-            parsed = parse_alive(key)
-            if parsed is not None:
-                with lock:
-                    (alive.add if up else alive.discard)(parsed[1])
-
-        handle = self._node.bus.watch_alive(alive_wildcard(self.group), on_alive)
+        alive = _Alive()
+        handle = self._node.bus.watch_alive(alive_wildcard(self.group), alive)
         try:
-            self._run(advance, stop, alive, lock)
+            self._run(advance, stop, alive)
         finally:
             handle.close()
 
-    def _run(
-        self, advance: Callable[[int], bool], stop: StopFlag, alive: set[str], lock: threading.Lock
-    ) -> None:
+    def _run(self, advance: Callable[[int], bool], stop: StopFlag, alive: _Alive) -> None:
         self._advance = advance
         with self._lock:
             self._k = 0
@@ -197,8 +195,8 @@ class LockstepMaster:
                 late = [s for s in self.due(k) if self._done.get(s, -1) < k]
                 if self.inputs_ready is not None and not self.inputs_ready(k):
                     late += self.data_participants
-            with lock:
-                gone = [s for s in late if s not in alive]
+            up = alive.names()
+            gone = [s for s in late if s not in up]
             if gone or idle > self.stall_timeout:
                 limit, why = (self.timeout, "gone") if gone else (self.stall_timeout, "alive")
                 raise LockstepError(

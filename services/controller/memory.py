@@ -17,7 +17,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from services.controller.reference import RefParams, path_gaps, sweep_bounds
+from services.controller.reference import RefParams, path_gaps, scan_changed, sweep_bounds
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -69,8 +69,7 @@ class PointMemory:
         r = np.asarray(ranges, dtype=np.float64)[self.rows]
         # Each robot on its own scan and its own motion: a robot's bounds must not depend on
         # what the others in its batch do (a distributed controller runs one robot alone).
-        same = (r == self._seen) | (np.isnan(r) & np.isnan(self._seen))
-        due = ~same.all(axis=1)
+        due = scan_changed(self._seen, r)
         due |= motion[self.rows] - self._evaluated[self.rows] >= MEMORY_EVAL
         if active is not None:
             due &= np.asarray(active, dtype=np.bool_)[self.rows]

@@ -595,6 +595,13 @@ def _at_rest(
     return brake * scale, gov * scale
 
 
+def scan_changed(before: FloatArray, now: FloatArray) -> BoolArray:
+    """Rows (B,) of two scans (B, 4m) that differ (NaN, nothing seen, equals NaN)."""
+    same = (before == now) | (np.isnan(before) & np.isnan(now))
+    changed: BoolArray = ~same.all(axis=1)
+    return changed
+
+
 def _a4_governor(
     p: RefParams,
     state: RefState,
@@ -615,7 +622,7 @@ def _a4_governor(
     fresh = (
         np.ones(len(v), dtype=np.bool_)
         if scan is None or moved is None or scan.shape != r.shape
-        else ~((scan == r) | (np.isnan(scan) & np.isnan(r))).all(axis=1)
+        else scan_changed(scan, r)
     )
     moved = np.where(fresh, 0.0, moved if moved is not None else 0.0)
     edge_front, edge_rear = p.sensing_edge
