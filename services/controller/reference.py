@@ -67,6 +67,8 @@ BACKOFF_FORCE = 2.0
 # more at once, sticks still forward, if the shortfall exceeds RESTORE: in a bend it
 # overshot, the turn the corridor asks for is otherwise blocked by the wall it turns toward.
 RESTORE = 0.005
+# a4: a stick difference above this share of full stick is a turn the operator asks for.
+TURN_ASKED = 0.25
 
 
 @dataclass(frozen=True)
@@ -333,13 +335,16 @@ def path_gaps(
     would (that held it beside an inner corner it was only passing, both ways). A point
     ahead of the nose within `p.band` of the line of travel (the outline's half width and a
     margin, for steering errors) is one it closes on: there it keeps the room to turn on
-    the spot (the tyres' circles reach half_width from the centre, 9 cm beyond the nose)
-    and PIVOT_MARGIN, asked for gradually over PIVOT_RAMP from the sensing edge, so that a
-    point first seen at range_max gives no less room than nothing did. A wall beside the
-    path, as in a passage the robot fits through, does not count.
+    the spot, the point outside the circle the tyres sweep (half_width from the centre, 9 cm
+    beyond the nose) and PIVOT_MARGIN, asked for gradually over PIVOT_RAMP from the sensing
+    edge, so that a point first seen at range_max gives no less room than nothing did. A
+    point off the line needs less of it than one dead ahead (a bend's end wall seen at an
+    angle: asked for all of it, the robot was held 10 cm short of where it could turn). A
+    wall beside the path, as in a passage the robot fits through, does not count.
     """
     side = np.abs(y)
-    pivot = max(p.half_width + PIVOT_MARGIN - p.body_radius, 0.0)
+    spin = p.half_width + PIVOT_MARGIN
+    pivot = np.maximum(np.sqrt(np.maximum(spin * spin - side * side, 0.0)) - p.body_radius, 0.0)
     big_l, tyre = p.wheel_circle_reach
     body = p.body_radius + SWEEP_MARGIN
     # Where along travel (from the axle) the outline first meets each point, either way:
@@ -444,7 +449,14 @@ def reference_step(  # noqa: PLR0915 (one step of the model, in the paper's orde
 
     v_new = _integrate_v(p, v, s, u, forcing, mass, dt)
 
-    torque = (u_r - u_l) * p.half_track + steer
+    asked = (u_r - u_l) * p.half_track
+    torque = asked + steer
+    if _count(modes.governor):
+        # a4: Eq. (3) may slow a turn the sticks clearly ask for, not reverse it. At a wall
+        # it outweighs full opposite sticks and spun the robot round the wrong way.
+        clear = modes.governor & (np.abs(u_r - u_l) > TURN_ASKED * p.stick_force)
+        torque = np.where(clear & (asked > 0.0), np.maximum(torque, 0.0), torque)
+        torque = np.where(clear & (asked < 0.0), np.minimum(torque, 0.0), torque)
     w_inf = torque / p.c_phi
     if _count(modes.governor):
         # a4: Eq. (3)'s steering may turn it no faster than full opposite sticks could

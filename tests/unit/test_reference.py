@@ -15,6 +15,7 @@ from schemas.errors import ConfigError
 from services.controller.reference import (
     PIVOT_MARGIN,
     RESTORE,
+    SWEEP_MARGIN,
     FloatArray,
     Modes,
     RefOutput,
@@ -22,7 +23,9 @@ from services.controller.reference import (
     RefState,
     condition_modes,
     governor_limit,
+    path_gaps,
     reference_step,
+    sweep_bounds,
 )
 
 CFG = Config()
@@ -354,17 +357,52 @@ def test_dead_end_full_sticks() -> None:
     assert peak[3] <= P.accel_limit * (1 + 1e-6)
     # ... and stands still in front of it, sticks still full. From top speed the sensors
     # see too little ahead to stop with all of the room to turn on the spot: it comes to
-    # rest short of it, backs off what it lacks (and RESTORE), and holds there.
-    pivot = P.half_width + PIVOT_MARGIN
+    # rest short of it, backs off what it lacks (and RESTORE), and holds there, every point
+    # its sensors see outside the tyres' turning circle and PIVOT_MARGIN; the wall between
+    # the rays, dead ahead, outside the circle and the turning guard's margin.
+    spin = P.half_width + PIVOT_MARGIN
     assert abs(s.v[3]) < 1e-9
-    assert wall - held_at < pivot - RESTORE
+    assert wall - held_at < spin - RESTORE
     assert backed > 0.0
-    assert pivot <= wall - x[3] <= pivot + RESTORE + 0.005
+    seen = wall_ahead_ranges(wall - x)[3]
+    nearest = P.body_radius + float(np.nanmin(seen))  # a reading sits R + d from the centre
+    print(f"dead end a4: held {wall - x[3]:.4f} m from the wall, nearest seen {nearest:.4f} m")
+    assert spin <= nearest <= spin + RESTORE + 0.01  # what it lacked, not BACKOFF (4 cm)
+    assert wall - x[3] >= P.half_width + SWEEP_MARGIN
     assert least[3] > 0.05
     assert 0.9 < top[3] < 1.2  # governed well below a3's 1.6 m/s
     # A felt limit, not a jolt: the governor moves by little per step (Eq. 4's brake jumps
     # by 2·13.5 N the moment the wall comes into range).
     assert gov_jump < 3.0
+
+
+@pytest.mark.parametrize("side", [0.0, 0.06, 0.12, 0.15, 0.18])
+def test_a4_room_ahead_keeps_the_turning_circle_clear(side: float) -> None:
+    """A point ahead, `side` off the line of travel: a4 may drive on until the point is the
+    tyres' turning circle and PIVOT_MARGIN from the centre (so a point off to one side, as a
+    bend's end wall seen at an angle, leaves more room than one dead ahead), and not into
+    its outline; at that spot the turning guard leaves both turns free."""
+    spin = P.half_width + PIVOT_MARGIN
+    along = P.body_radius + 0.14  # within the sensing edge less PIVOT_RAMP: all of the room
+    front, rear = path_gaps(P, np.array([[along]]), np.array([[side]]), np.array([[True]]))
+    big_l, tyre = P.wheel_circle_reach
+    body = P.body_radius + 0.015
+    outline = max(tyre**2 - (side - big_l) ** 2, body**2 - side**2)
+    meets = along - math.sqrt(outline) if outline > 0 else math.inf
+    pivot = along - max(math.sqrt(spin**2 - side**2), P.body_radius)
+    assert front[0] == pytest.approx(min(pivot, meets), abs=1e-12)
+    assert rear[0] == math.inf
+    if pivot < meets:  # there: the point on the circle, nothing in the tyres' ring
+        x = along - front[0]
+        assert math.hypot(x, side) == pytest.approx(spin, abs=1e-12)
+        lo, hi = sweep_bounds(
+            P,
+            np.array([[math.hypot(x, side)]]),
+            np.array([[math.atan2(side, x)]]),
+            np.array([[True]]),
+        )
+        assert lo[0] == -math.inf
+        assert hi[0] == math.inf
 
 
 @pytest.mark.parametrize("stick", [0.2, 0.35])
@@ -495,6 +533,33 @@ def test_a4_steering_turns_no_faster_than_full_opposite_sticks() -> None:
     assert top["a2"] > 2 * reach
     assert top["a4"] <= reach + 1e-9
     assert top["a4"] > 0.9 * reach  # it does turn away, at that rate
+
+
+def test_a4_steering_slows_but_never_reverses_a_turn_the_sticks_ask_for() -> None:
+    """At rest, a wall close on the right front, the sticks asking a hard turn right while
+    pushing ahead: Eq. (3)'s turn away (left) outweighs them, so a3 turns left, against the
+    operator; a4 does not. With the sticks level, a4 still turns away as Eq. (3) says."""
+    ranges = nothing(1)
+    right_front = P.layout.front_right.start
+    ranges[0, right_front] = 0.05
+    hard_right = (1.0, -0.6)  # ahead on the whole (Eq. 3 needs a direction of travel)
+    asked = (hard_right[1] - hard_right[0]) * P.stick_force * P.half_track  # N m
+    turned = {}
+    for cond, sticks in (("a3", hard_right), ("a4", hard_right), ("a4 level", (0.3, 0.3))):
+        modes = condition_modes([cond.split()[0]])
+        s = RefState.zeros(1)
+        lo, hi, steer = 0.0, 0.0, 0.0
+        for _ in range(500):
+            s, out = reference_step(P, modes, s, one(sticks[0]), one(sticks[1]), ranges, DT)
+            lo, hi = min(lo, float(out.omega[0])), max(hi, float(out.omega[0]))
+            steer = max(steer, float(out.steer[0]))
+        turned[cond] = (lo, hi, steer)
+    _, hi3, steer3 = turned["a3"]
+    assert steer3 > -asked  # Eq. (3) outweighs full opposite sticks ...
+    assert hi3 > 0.5  # ... and turns a3 left, the other way
+    _, hi4, _ = turned["a4"]
+    assert hi4 <= 1e-12  # a4 never turns left while the sticks ask right
+    assert turned["a4 level"][1] > 0.5  # not asked: Eq. (3) turns it away as before
 
 
 def test_a4_remembers_a_wall_while_turning_on_the_spot() -> None:
