@@ -338,13 +338,16 @@ def path_gaps(
     the spot, the point outside the circle the tyres sweep (half_width from the centre, 9 cm
     beyond the nose) and PIVOT_MARGIN, asked for gradually over PIVOT_RAMP from the sensing
     edge, so that a point first seen at range_max gives no less room than nothing did. A
-    point off the line needs less of it than one dead ahead (a bend's end wall seen at an
-    angle: asked for all of it, the robot was held 10 cm short of where it could turn). A
-    wall beside the path, as in a passage the robot fits through, does not count.
+    point within the nose's width (R) of the line counts as dead ahead (a wall across the
+    path lies nearer between the rays that see it); one further off needs the circle's
+    room for a point R nearer the line, less than all of it (a bend's end wall seen at an
+    angle, asked for all of it, held a robot short of where it could turn). A wall beside
+    the path, as in a passage the robot fits through, does not count.
     """
     side = np.abs(y)
     spin = p.half_width + PIVOT_MARGIN
-    pivot = np.maximum(np.sqrt(np.maximum(spin * spin - side * side, 0.0)) - p.body_radius, 0.0)
+    off = np.maximum(side - p.body_radius, 0.0)
+    pivot = np.maximum(np.sqrt(np.maximum(spin * spin - off * off, 0.0)) - p.body_radius, 0.0)
     big_l, tyre = p.wheel_circle_reach
     body = p.body_radius + SWEEP_MARGIN
     # Where along travel (from the axle) the outline first meets each point, either way:

@@ -95,9 +95,14 @@ def test_full_sticks_a4_passes_where_a2_a3_are_held_or_topple(name: str, full_st
         assert not res["a3"]["goal"]
 
 
-@pytest.mark.parametrize("name", ["corridor-065", "corridor-060", "corridor-055", "narrowing"])
+@pytest.mark.parametrize(
+    "name",
+    ["corridor-065", "corridor-060", "corridor-055", "corridor-050", "doorway-045", "narrowing"],
+)
 def test_ten_operators_a4_reaches_the_goal_without_collision_or_tumble(name: str) -> None:
-    rows = run(COURSES / f"{name}.yaml", [str(n) for n in NUMBERS], ["a2", "a4"])
+    # a2 beside a4 where its outcome is asserted: on the others it only costs time.
+    conditions = ["a2", "a4"] if name == "corridor-060" else ["a4"]
+    rows = run(COURSES / f"{name}.yaml", [str(n) for n in NUMBERS], conditions)
     a4 = [r for r in rows if r["condition"] == "a4"]
     assert all(r["goal"] for r in a4), [r["operator"] for r in a4 if not r["goal"]]
     assert not any(r["contact"] or r["toppled"] for r in a4)

@@ -15,7 +15,6 @@ from schemas.errors import ConfigError
 from services.controller.reference import (
     PIVOT_MARGIN,
     RESTORE,
-    SWEEP_MARGIN,
     FloatArray,
     Modes,
     RefOutput,
@@ -357,18 +356,13 @@ def test_dead_end_full_sticks() -> None:
     assert peak[3] <= P.accel_limit * (1 + 1e-6)
     # ... and stands still in front of it, sticks still full. From top speed the sensors
     # see too little ahead to stop with all of the room to turn on the spot: it comes to
-    # rest short of it, backs off what it lacks (and RESTORE), and holds there, every point
-    # its sensors see outside the tyres' turning circle and PIVOT_MARGIN; the wall between
-    # the rays, dead ahead, outside the circle and the turning guard's margin.
-    spin = P.half_width + PIVOT_MARGIN
+    # rest short of it, backs off what it lacks (and RESTORE), and holds there. The rays
+    # see the wall within the nose's width of the line, so the wall counts as dead ahead.
+    pivot = P.half_width + PIVOT_MARGIN
     assert abs(s.v[3]) < 1e-9
-    assert wall - held_at < spin - RESTORE
+    assert wall - held_at < pivot - RESTORE
     assert backed > 0.0
-    seen = wall_ahead_ranges(wall - x)[3]
-    nearest = P.body_radius + float(np.nanmin(seen))  # a reading sits R + d from the centre
-    print(f"dead end a4: held {wall - x[3]:.4f} m from the wall, nearest seen {nearest:.4f} m")
-    assert spin <= nearest <= spin + RESTORE + 0.01  # what it lacked, not BACKOFF (4 cm)
-    assert wall - x[3] >= P.half_width + SWEEP_MARGIN
+    assert pivot <= wall - x[3] <= pivot + RESTORE + 0.005
     assert least[3] > 0.05
     assert 0.9 < top[3] < 1.2  # governed well below a3's 1.6 m/s
     # A felt limit, not a jolt: the governor moves by little per step (Eq. 4's brake jumps
@@ -378,10 +372,11 @@ def test_dead_end_full_sticks() -> None:
 
 @pytest.mark.parametrize("side", [0.0, 0.06, 0.12, 0.15, 0.18])
 def test_a4_room_ahead_keeps_the_turning_circle_clear(side: float) -> None:
-    """A point ahead, `side` off the line of travel: a4 may drive on until the point is the
-    tyres' turning circle and PIVOT_MARGIN from the centre (so a point off to one side, as a
-    bend's end wall seen at an angle, leaves more room than one dead ahead), and not into
-    its outline; at that spot the turning guard leaves both turns free."""
+    """A point ahead, `side` off the line of travel: a4 may drive on until the point is
+    outside the tyres' turning circle and PIVOT_MARGIN, taking a point within the nose's
+    width (R) of the line as dead ahead (a wall across the path lies nearer between the
+    rays that see it) and one further off as if it were R nearer the line; not into its
+    outline either. At that spot the turning guard leaves both turns free."""
     spin = P.half_width + PIVOT_MARGIN
     along = P.body_radius + 0.14  # within the sensing edge less PIVOT_RAMP: all of the room
     front, rear = path_gaps(P, np.array([[along]]), np.array([[side]]), np.array([[True]]))
@@ -389,20 +384,19 @@ def test_a4_room_ahead_keeps_the_turning_circle_clear(side: float) -> None:
     body = P.body_radius + 0.015
     outline = max(tyre**2 - (side - big_l) ** 2, body**2 - side**2)
     meets = along - math.sqrt(outline) if outline > 0 else math.inf
-    pivot = along - max(math.sqrt(spin**2 - side**2), P.body_radius)
+    off = max(side - P.body_radius, 0.0)
+    pivot = along - max(math.sqrt(spin**2 - off**2), P.body_radius)
     assert front[0] == pytest.approx(min(pivot, meets), abs=1e-12)
     assert rear[0] == math.inf
-    if pivot < meets:  # there: the point on the circle, nothing in the tyres' ring
-        x = along - front[0]
-        assert math.hypot(x, side) == pytest.approx(spin, abs=1e-12)
-        lo, hi = sweep_bounds(
-            P,
-            np.array([[math.hypot(x, side)]]),
-            np.array([[math.atan2(side, x)]]),
-            np.array([[True]]),
-        )
-        assert lo[0] == -math.inf
-        assert hi[0] == math.inf
+    if side > P.body_radius:  # less room asked than for a point dead ahead
+        assert front[0] > along - spin + 1e-9
+    x = along - front[0]  # where it stops: the point outside the circle, none in the ring
+    assert math.hypot(x, side) >= spin - 1e-12
+    lo, hi = sweep_bounds(
+        P, np.array([[math.hypot(x, side)]]), np.array([[math.atan2(side, x)]]), np.array([[True]])
+    )
+    assert lo[0] == -math.inf
+    assert hi[0] == math.inf
 
 
 @pytest.mark.parametrize("stick", [0.2, 0.35])
