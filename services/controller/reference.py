@@ -452,20 +452,9 @@ def reference_step(  # noqa: PLR0915 (one step of the model, in the paper's orde
 
     v_new = _integrate_v(p, v, s, u, forcing, mass, dt)
 
-    asked = (u_r - u_l) * p.half_track
-    torque = asked + steer
+    w_inf = ((u_r - u_l) * p.half_track + steer) / p.c_phi
     if _count(modes.governor):
-        # a4: Eq. (3) may slow a turn the sticks clearly ask for, not reverse it. At a wall
-        # it outweighs full opposite sticks and spun the robot round the wrong way.
-        clear = modes.governor & (np.abs(u_r - u_l) > TURN_ASKED * p.stick_force)
-        torque = np.where(clear & (asked > 0.0), np.maximum(torque, 0.0), torque)
-        torque = np.where(clear & (asked < 0.0), np.minimum(torque, 0.0), torque)
-    w_inf = torque / p.c_phi
-    if _count(modes.governor):
-        # a4: Eq. (3)'s steering may turn it no faster than full opposite sticks could
-        # (0.91 rad/s); unbounded, it spun the robot at 3-5 rad/s beside the wall it had
-        # come close to, and a tyre into an inner corner of a 0.5 m corridor.
-        w_inf = np.where(modes.governor, _clip(w_inf, -p.stick_turn, p.stick_turn), w_inf)
+        w_inf = np.where(modes.governor, _a4_turn(p, u_l, u_r, steer), w_inf)
     w_new = w_inf + (w - w_inf) * math.exp(-p.c_phi * dt / p.inertia)
     w_new = _turn_cap(p, modes, v_new, w_new)
     if turn_bounds is not None:  # a4's turning guard (memory.py)
@@ -512,6 +501,24 @@ def reference_step(  # noqa: PLR0915 (one step of the model, in the paper's orde
         ),
         out,
     )
+
+
+def _a4_turn(p: RefParams, u_l: FloatArray, u_r: FloatArray, steer: FloatArray) -> FloatArray:
+    """a4's steady turn rate ω∞ (rad/s) from the sticks (N) and Eq. (3)'s steering (N m).
+
+    Eq. (3) may slow a turn the sticks clearly ask for (TURN_ASKED), not reverse it: at a
+    wall it outweighs full opposite sticks and spun the robot round the wrong way. And it
+    turns the robot no faster than full opposite sticks could (0.91 rad/s): unbounded, it
+    spun the robot at 3-5 rad/s beside the wall it had come close to, and a tyre into an
+    inner corner of a 0.5 m corridor.
+    """
+    asked = (u_r - u_l) * p.half_track
+    torque = asked + steer
+    way = np.sign(asked)
+    clear = np.abs(u_r - u_l) > TURN_ASKED * p.stick_force
+    torque = np.where(clear, way * np.maximum(way * torque, 0.0), torque)
+    out: FloatArray = _clip(torque / p.c_phi, -p.stick_turn, p.stick_turn)
+    return out
 
 
 def _backing(

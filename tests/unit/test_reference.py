@@ -15,6 +15,7 @@ from schemas.errors import ConfigError
 from services.controller.reference import (
     PIVOT_MARGIN,
     RESTORE,
+    SWEEP_MARGIN,
     FloatArray,
     Modes,
     RefOutput,
@@ -381,7 +382,7 @@ def test_a4_room_ahead_keeps_the_turning_circle_clear(side: float) -> None:
     along = P.body_radius + 0.14  # within the sensing edge less PIVOT_RAMP: all of the room
     front, rear = path_gaps(P, np.array([[along]]), np.array([[side]]), np.array([[True]]))
     big_l, tyre = P.wheel_circle_reach
-    body = P.body_radius + 0.015
+    body = P.body_radius + SWEEP_MARGIN
     outline = max(tyre**2 - (side - big_l) ** 2, body**2 - side**2)
     meets = along - math.sqrt(outline) if outline > 0 else math.inf
     off = max(side - P.body_radius, 0.0)
@@ -542,18 +543,17 @@ def test_a4_steering_slows_but_never_reverses_a_turn_the_sticks_ask_for() -> Non
     for cond, sticks in (("a3", hard_right), ("a4", hard_right), ("a4 level", (0.3, 0.3))):
         modes = condition_modes([cond.split()[0]])
         s = RefState.zeros(1)
-        lo, hi, steer = 0.0, 0.0, 0.0
+        hi, steer = 0.0, 0.0  # fastest turn left (rad/s), strongest Eq. (3) steering (N m)
         for _ in range(500):
             s, out = reference_step(P, modes, s, one(sticks[0]), one(sticks[1]), ranges, DT)
-            lo, hi = min(lo, float(out.omega[0])), max(hi, float(out.omega[0]))
+            hi = max(hi, float(out.omega[0]))
             steer = max(steer, float(out.steer[0]))
-        turned[cond] = (lo, hi, steer)
-    _, hi3, steer3 = turned["a3"]
+        turned[cond] = (hi, steer)
+    hi3, steer3 = turned["a3"]
     assert steer3 > -asked  # Eq. (3) outweighs full opposite sticks ...
     assert hi3 > 0.5  # ... and turns a3 left, the other way
-    _, hi4, _ = turned["a4"]
-    assert hi4 <= 1e-12  # a4 never turns left while the sticks ask right
-    assert turned["a4 level"][1] > 0.5  # not asked: Eq. (3) turns it away as before
+    assert turned["a4"][0] <= 1e-12  # a4 never turns left while the sticks ask right
+    assert turned["a4 level"][0] > 0.5  # not asked: Eq. (3) turns it away as before
 
 
 def test_a4_remembers_a_wall_while_turning_on_the_spot() -> None:
