@@ -47,7 +47,7 @@ class PointMemory:
         self._seen = np.full((k, n), np.nan)  # the scan each last looked at
         self._evaluated = np.full(b, -np.inf)  # motion at the last evaluation
         self.bounds = (np.full(b, -np.inf), np.full(b, np.inf))
-        self.gaps = (np.full(b, np.inf), np.full(b, np.inf))
+        self.gaps = (np.full(b, np.inf), np.full(b, np.inf), np.full(b, np.inf))
 
     def update(
         self,
@@ -62,9 +62,10 @@ class PointMemory:
         """Take a new scan (if `ranges` changed) seen from pose (x, y, phi) after `motion` m
         of motion (|v| + L|ω|) and `travel` m of the centre's travel (|v|), and from
         everything remembered set `bounds`, a4's bounds on ω (rad/s, (B,) each), and
-        `gaps`, its room ahead and behind (m, `path_gaps`); between scans they stay until
-        the robot has moved MEMORY_EVAL. `active` (B,): robots whose pose and scan are real
-        this step (default all); the others are left as they are."""
+        `gaps`, its room ahead, behind, and ahead of what lies across its path (m,
+        `path_gaps`); between scans they stay until the robot has moved MEMORY_EVAL.
+        `active` (B,): robots whose pose and scan are real this step (default all); the
+        others are left as they are."""
         p = self.p
         r = np.asarray(ranges, dtype=np.float64)[self.rows]
         # Each robot on its own scan and its own motion: a robot's bounds must not depend on
@@ -122,5 +123,5 @@ class PointMemory:
         self.bounds[0][i], self.bounds[1][i] = lo, hi
         rx = np.where(known, dx * c + dy * s, 0.0)
         ry = np.where(known, -dx * s + dy * c, 0.0)
-        front, rear = path_gaps(p, rx, ry, known)
-        self.gaps[0][i], self.gaps[1][i] = front, rear
+        front, rear, across = path_gaps(p, rx, ry, known)
+        self.gaps[0][i], self.gaps[1][i], self.gaps[2][i] = front, rear, across

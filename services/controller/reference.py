@@ -69,6 +69,17 @@ BACKOFF_FORCE = 2.0
 RESTORE = 0.005
 # a4: a stick difference above this share of full stick is a turn the operator asks for.
 TURN_ASKED = 0.25
+# a4 held at rest for LOOK_AFTER by what lies across its path (a point within the nose's
+# width of the line, no nearer point beside it by more than LOOK_SKEW), the sticks pushing
+# straight ahead, looks for the way on: it turns on the spot up to LOOK_ANGLE one way, then
+# as far the other, until the sensors see (almost) nothing ahead (LOOK_OPEN of their reach).
+# Where the walls beside it are beyond the sensors, a dead end ahead looks the same whichever
+# way the passage goes on, and Eq. (3) turns the robot whichever way the noise starts it.
+LOOK_AFTER = 1.0
+LOOK_SKEW = 0.02
+LOOK_ANGLE = 2.0 * math.pi / 3.0
+LOOK_OPEN = 0.9
+LOOK_MOVED = 0.05  # m/s: a robot that gave up looks again once it has driven off
 
 
 @dataclass(frozen=True)
@@ -212,6 +223,12 @@ class RefState:
     # (negative: for travel in reverse)
     held: FloatArray | None = None  # a4: how long it has been held both ways, s
     backoff: FloatArray | None = None  # a4: how far it is still to back off, m
+    # a4's look round (LOOK_AFTER): 0 none, ±1 the first way (+ ccw), ±2 back the other
+    # way, 3 gave up; the angle turned since it began (rad); how long it has waited to
+    # look, or on a leg how long its turn has been blocked (s).
+    look_way: FloatArray | None = None
+    look_turned: FloatArray | None = None
+    look_wait: FloatArray | None = None
 
     @classmethod
     def zeros(cls, b: int) -> RefState:
@@ -288,6 +305,7 @@ class _Ranges:
     quarter_min: FloatArray  # (B, 4)
     room_front: FloatArray | None  # (B,) for the governor, computed when first needed
     room_rear: FloatArray | None
+    room_across: FloatArray | None
 
 
 class _RangeMemo:
@@ -317,6 +335,7 @@ def _ranges(p: RefParams, ranges: FloatArray) -> _Ranges:
         quarter_min=np.fmin.reduce(r.reshape(b, 4, m), axis=2),
         room_front=None,
         room_rear=None,
+        room_across=None,
     )
     memo.key, memo.value = key, out
     return out
@@ -324,11 +343,12 @@ def _ranges(p: RefParams, ranges: FloatArray) -> _Ranges:
 
 def path_gaps(
     p: RefParams, x: FloatArray, y: FloatArray, known: BoolArray
-) -> tuple[FloatArray, FloatArray]:
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """a4's room ahead and behind (m, (B,) each; inf where nothing) from points (B, K) at
     (x, y) in the robot frame: how far the robot can travel straight before its outline
     comes within SWEEP_MARGIN of the nearest point it would meet, and before what it closes
-    on head-on with the room to turn on the spot.
+    on head-on with the room to turn on the spot. Third, the room ahead that the points dead
+    ahead alone leave (what lies across the path: the look round, LOOK_AFTER).
 
     The outline is the body's circle (R) and the tyres' circles (L to each side): a point
     beside the robot stops it where that circle would reach it, not where a flat nose at R
@@ -356,6 +376,7 @@ def path_gaps(
     meets = off > 0.0
     reach = np.sqrt(np.maximum(off, 0.0))
     out = []
+    across = np.full(len(x), np.inf)
     for sign, edge in ((1.0, p.sensing_edge[0]), (-1.0, p.sensing_edge[1])):
         along = sign * x
         valid = known & (along >= 0.0)
@@ -363,23 +384,27 @@ def path_gaps(
         closing = valid & (side <= p.band) & (ahead > 0.0)
         extra = pivot * _clip((edge - ahead) / PIVOT_RAMP, 0.0, 1.0)
         gap = np.where(closing, ahead - extra, np.inf)
+        if sign > 0.0:
+            across = np.where(side <= p.body_radius, gap, np.inf).min(axis=1, initial=np.inf)
         gap = np.minimum(gap, np.where(valid & meets, along - reach, np.inf))
         out.append(gap.min(axis=1, initial=np.inf))
-    return out[0], out[1]
+    return out[0], out[1], across
 
 
-def _band_room(p: RefParams, rg: _Ranges) -> tuple[FloatArray, FloatArray]:
+def _band_room(p: RefParams, rg: _Ranges) -> tuple[FloatArray, FloatArray, FloatArray]:
     """`path_gaps` of this scan's readings, once per scan."""
-    if rg.room_front is None or rg.room_rear is None:
+    if rg.room_front is None or rg.room_rear is None or rg.room_across is None:
         cx, cy = p.sensor_xy
         reach = p.body_radius + np.where(rg.seen, rg.r, 0.0)  # (B, 4m), from the centre
-        front, rear = path_gaps(p, reach * cx, reach * cy, rg.seen)
+        front, rear, across = path_gaps(p, reach * cx, reach * cy, rg.seen)
         # Filled in once per scan (the memo keeps this object while the scan lasts).
         object.__setattr__(rg, "room_front", front)
         object.__setattr__(rg, "room_rear", rear)
+        object.__setattr__(rg, "room_across", across)
     assert rg.room_front is not None
     assert rg.room_rear is not None
-    return rg.room_front, rg.room_rear
+    assert rg.room_across is not None
+    return rg.room_front, rg.room_rear, rg.room_across
 
 
 def reference_step(  # noqa: PLR0915 (one step of the model, in the paper's order)
@@ -391,14 +416,14 @@ def reference_step(  # noqa: PLR0915 (one step of the model, in the paper's orde
     ranges: FloatArray,
     dt: float,
     turn_bounds: tuple[FloatArray, FloatArray] | None = None,
-    remembered: tuple[FloatArray, FloatArray] | None = None,
+    remembered: tuple[FloatArray, FloatArray, FloatArray] | None = None,
 ) -> tuple[RefState, RefOutput]:
     """Advance the reference model by dt (s).
 
     stick_l, stick_r: (B,) deflections in [-1, 1]; ranges: (B, 4m) in the layout's order,
     NaN = nothing in range; turn_bounds: a4's (low, high) bounds on ω, rad/s (B,) each;
-    remembered: a4's room ahead and behind (m, (B,) each) from the points it remembers, as
-    of the last scan (memory.py).
+    remembered: a4's room ahead, behind and ahead of what lies across its path (m, (B,)
+    each) from the points it remembers, as of the last scan (memory.py).
     """
     v = state.v
     if _count(modes.governor):
@@ -410,6 +435,8 @@ def reference_step(  # noqa: PLR0915 (one step of the model, in the paper's orde
     u_r = _clip(_finite_or_zero(np.asarray(stick_r, dtype=np.float64)), -1.0, 1.0)
     u_l *= p.stick_force
     u_r *= p.stick_force
+    sticks = (u_l, u_r)  # as the operator holds them
+    u_l, u_r, looking = _looking(p, modes, state.look_way, u_l, u_r)
     u_l, u_r, backing = _backing(modes, state.backoff, u_l, u_r)
     u = u_l + u_r
 
@@ -431,17 +458,20 @@ def reference_step(  # noqa: PLR0915 (one step of the model, in the paper's orde
     steer = np.where(avoid, s * p.alpha * (inv_r - inv_l), 0.0)
     if backing is not None:  # straight back: Eq. (3) in reverse would undo the turn it made
         steer = np.where(backing, 0.0, steer)
+    eq3 = steer
+    if looking is not None:  # the look round turns one way, then the other, on its own
+        steer = np.where(looking, 0.0, steer)
     # Eq. (4) brake, a magnitude opposing travel; a4 has its governor in its place.
     brake = np.where(avoid & ~modes.governor, p.beta * (inv_l + inv_r), 0.0)
     scan, moved, v_limit = state.scan, state.travelled, state.v_limit
     if _count(modes.governor):
-        force_gov, scan, moved, v_limit, room = _a4_governor(
+        force_gov, scan, moved, v_limit, rooms = _a4_governor(
             p, state, rg, ranges, remembered, v, fwd, dt
         )
         gov = np.where(modes.governor & (s != 0.0), force_gov, 0.0)
     else:
         gov = np.zeros_like(v)
-        room = None
+        rooms = None
 
     brake, gov = _at_rest(v, u, brake, gov)
     forcing = u - s * (brake + gov)  # held over the step
@@ -487,8 +517,12 @@ def reference_step(  # noqa: PLR0915 (one step of the model, in the paper's orde
         moved = moved + 0.5 * (v + v_new) * dt
     held: FloatArray | None = state.held
     backoff: FloatArray | None = state.backoff
-    if _count(modes.governor):
+    look = (state.look_way, state.look_turned, state.look_wait)
+    if _count(modes.governor) and rooms is not None:
+        room = rooms[0]
         held, backoff = _held(modes, v, v_new, w_inf, w_new, (u_l, u_r), state, backing, room, dt)
+        motion = (v, v_new, w_new, eq3)
+        look = _look(p, modes, state, motion, sticks, looking, backing, rooms, dt)
     return (
         RefState(
             v=v_new,
@@ -498,6 +532,9 @@ def reference_step(  # noqa: PLR0915 (one step of the model, in the paper's orde
             v_limit=v_limit,
             held=held,
             backoff=backoff,
+            look_way=look[0],
+            look_turned=look[1],
+            look_wait=look[2],
         ),
         out,
     )
@@ -519,6 +556,86 @@ def _a4_turn(p: RefParams, u_l: FloatArray, u_r: FloatArray, steer: FloatArray) 
     torque = np.where(clear, way * np.maximum(way * torque, 0.0), torque)
     out: FloatArray = _clip(torque / p.c_phi, -p.stick_turn, p.stick_turn)
     return out
+
+
+def _straight(p: RefParams, u_l: FloatArray, u_r: FloatArray) -> BoolArray:
+    """Sticks (N) pushing ahead with no turn asked (TURN_ASKED)."""
+    out: BoolArray = (u_l + u_r > 0.0) & (np.abs(u_r - u_l) <= TURN_ASKED * p.stick_force)
+    return out
+
+
+def _looking(
+    p: RefParams, modes: Modes, way: FloatArray | None, u_l: FloatArray, u_r: FloatArray
+) -> tuple[FloatArray, FloatArray, BoolArray | None]:
+    """The drive (N each side) of robots on a4's look round: full opposite sticks the way it
+    turns, while the sticks still push straight ahead; and which robots those are."""
+    if way is None:
+        return u_l, u_r, None
+    leg = (way != 0.0) & (np.abs(way) < 3.0)
+    if not _count(leg):
+        return u_l, u_r, None
+    looking = modes.governor & leg & _straight(p, u_l, u_r)
+    turn = np.sign(way) * p.stick_force
+    return np.where(looking, -turn, u_l), np.where(looking, turn, u_r), looking
+
+
+def _look(
+    p: RefParams,
+    modes: Modes,
+    state: RefState,
+    motion: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    sticks: tuple[FloatArray, FloatArray],
+    looking: BoolArray | None,
+    backing: BoolArray | None,
+    rooms: tuple[FloatArray, FloatArray],
+    dt: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """a4's look round (LOOK_AFTER) after this step: its way, angle turned and wait.
+
+    motion: v before and after the step, ω after it, Eq. (3)'s steering (the way it turns
+    first); sticks: as the operator holds them (N); rooms: the room ahead, all of it and
+    what lies across the path alone (m). The wait starts when the robot is held at rest by
+    what lies across its path and goes on while it stays at rest with the sticks straight
+    (Eq. (3) may turn it meanwhile, so that the wall is no longer square)."""
+    v, v_new, w_new, steer = motion
+    room, across = rooms
+    zero = np.zeros_like(v)
+    way = zero if state.look_way is None else state.look_way
+    turned = zero if state.look_turned is None else state.look_turned
+    wait = zero if state.look_wait is None else state.look_wait
+    straight = modes.governor & _straight(p, *sticks)
+    rest = (np.abs(v) < 1e-6) & (np.abs(v_new) < 1e-6)
+    free = straight & rest
+    if backing is not None:
+        free &= ~backing
+    if state.backoff is not None:
+        free &= state.backoff <= 0.0
+    # Waiting: from a hold by what lies across the path, for as long as it stays so.
+    idle = way == 0.0
+    square = across <= room + LOOK_SKEW
+    wait = np.where(idle, np.where(free & ((wait > 0.0) | square), wait + dt, 0.0), wait)
+    begin = idle & (wait >= LOOK_AFTER)
+    first = np.sign(np.where(w_new != 0.0, w_new, steer))
+    way = np.where(begin, np.where(first != 0.0, first, 1.0), way)
+    turned = np.where(begin, 0.0, turned)
+    wait = np.where(begin, 0.0, wait)
+    # On a leg: count the turn; done where it sees the way open; the next leg (or give up)
+    # at LOOK_ANGLE, or when the turning guard has blocked the turn for HOLD_TIME.
+    on = np.zeros_like(idle) if looking is None else looking
+    turned = np.where(on, turned + w_new * dt, turned)
+    stuck = on & (np.abs(w_new) < 0.05 * p.stick_turn)
+    wait = np.where(on, np.where(stuck, wait + dt, 0.0), wait)
+    found = on & (room >= LOOK_OPEN * p.sensing_edge[0])
+    sign = np.sign(way)
+    end = on & ~found & ((sign * turned >= LOOK_ANGLE) | (wait >= HOLD_TIME))
+    way = np.where(end, np.where(np.abs(way) == 1.0, -2.0 * sign, 3.0), way)
+    # Released: the sticks no longer straight ahead, or found; one that gave up looks again
+    # once it has driven off.
+    gone = ~straight | found | ((way == 3.0) & (np.abs(v_new) > LOOK_MOVED))
+    way = np.where(gone, 0.0, way)
+    turned = np.where(gone, 0.0, turned)
+    wait = np.where(gone | end, 0.0, wait)
+    return way, turned, wait
 
 
 def _backing(
@@ -629,14 +746,15 @@ def _a4_governor(
     state: RefState,
     rg: _Ranges,
     ranges: FloatArray,
-    remembered: tuple[FloatArray, FloatArray] | None,
+    remembered: tuple[FloatArray, FloatArray, FloatArray] | None,
     v: FloatArray,
     fwd: BoolArray,
     dt: float,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, tuple[FloatArray, FloatArray]]:
     """a4's governor force (N) and the state it carries: this scan, the distance moved
-    since it (m) and the limit speed (m/s); and the room ahead (m, `path_gaps`)."""
-    front, rear = _band_room(p, rg)
+    since it (m) and the limit speed (m/s); and the room ahead (m, `path_gaps`), all and
+    what lies across the path alone."""
+    front, rear, across = _band_room(p, rg)
     # Dead reckoning between scans: the room shrinks by what the robot has moved (what it
     # remembers is looked at again every few mm of motion: memory.py).
     r = np.asarray(ranges, dtype=np.float64)
@@ -650,10 +768,12 @@ def _a4_governor(
     edge_front, edge_rear = p.sensing_edge
     front = np.minimum(front - moved, edge_front)
     rear = np.minimum(rear + moved, edge_rear)
+    across = across - moved
     if remembered is not None:
         front, rear = np.minimum(front, remembered[0]), np.minimum(rear, remembered[1])
+        across = np.minimum(across, remembered[2])
     force, v_limit = _governor(p, v, front, rear, fwd, state.v_limit, dt)
-    return force, r, moved, v_limit, front
+    return force, r, moved, v_limit, (front, across)
 
 
 def _governor(

@@ -76,11 +76,11 @@ def full_sticks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> str:
 HELD = {"corridor-060", "corridor-055", "corridor-050", "narrowing"}
 
 
-# Not corridor-065: there the walls are out of the sensors' range from the centreline, so
-# a4 reaches the first bend's end wall at top speed, stops 13 cm past the bend's centre,
-# where the end wall fills both sides' sensors, and Eq. (3) turns it either way.
+# corridor-065 included: there the walls are beyond the sensors from the centreline, so
+# at a bend's end wall a4 has to look round for the way on (LOOK_AFTER).
 @pytest.mark.parametrize(
-    "name", ["corridor-060", "corridor-055", "corridor-050", "doorway-045", "narrowing"]
+    "name",
+    ["corridor-065", "corridor-060", "corridor-055", "corridor-050", "doorway-045", "narrowing"],
 )
 def test_full_sticks_a4_passes_where_a2_a3_are_held_or_topple(name: str, full_sticks: str) -> None:
     rows = run(COURSES / f"{name}.yaml", [full_sticks], ["a2", "a3", "a4"])

@@ -380,7 +380,7 @@ def test_a4_room_ahead_keeps_the_turning_circle_clear(side: float) -> None:
     outline either. At that spot the turning guard leaves both turns free."""
     spin = P.half_width + PIVOT_MARGIN
     along = P.body_radius + 0.14  # within the sensing edge less PIVOT_RAMP: all of the room
-    front, rear = path_gaps(P, np.array([[along]]), np.array([[side]]), np.array([[True]]))
+    front, rear, across = path_gaps(P, np.array([[along]]), np.array([[side]]), np.array([[True]]))
     big_l, tyre = P.wheel_circle_reach
     body = P.body_radius + SWEEP_MARGIN
     outline = max(tyre**2 - (side - big_l) ** 2, body**2 - side**2)
@@ -389,6 +389,11 @@ def test_a4_room_ahead_keeps_the_turning_circle_clear(side: float) -> None:
     pivot = along - max(math.sqrt(spin**2 - off**2), P.body_radius)
     assert front[0] == pytest.approx(min(pivot, meets), abs=1e-12)
     assert rear[0] == math.inf
+    # Only a point within the nose's width lies across the path (the look round).
+    if side <= P.body_radius:
+        assert across[0] == pytest.approx(pivot, abs=1e-12)
+    else:
+        assert across[0] == math.inf
     if side > P.body_radius:  # less room asked than for a point dead ahead
         assert front[0] > along - spin + 1e-9
     x = along - front[0]  # where it stops: the point outside the circle, none in the ring
