@@ -28,6 +28,10 @@ MEMORY_STEP = 0.02  # m of motion (|v| + L|ω|) between two remembered scans (at
 MEMORY_SPIN = 2  # scans kept: this many times MEMORY_PATH / MEMORY_STEP
 MEMORY_RADIUS = 0.45  # m: only points this near the centre when seen are kept
 MEMORY_EVAL = 0.005  # m of motion after which what it remembers is looked at again
+# m: beyond this from the centre a point can bound no turn (the tyres' ring reaches 0.22 m)
+# and leaves more room ahead or behind (>= 0.32 m) than the sensors' edge (0.28 m), which
+# caps the room the governor uses: it is left out of the evaluation.
+MEMORY_NEAR = 0.5
 
 
 class PointMemory:
@@ -116,6 +120,9 @@ class PointMemory:
             [np.broadcast_to(fresh, mx.shape).reshape(len(x), -1), np.ones_like(keep)], axis=1
         )
         known = np.isfinite(dx) & (recent | (dist <= MEMORY_RADIUS))
+        # Only the points within MEMORY_NEAR, packed to the left (most of the 2.5 m lie
+        # behind): the rest can change neither the bounds nor a room the governor uses.
+        known, dx, dy, dist = _pack(known & (dist <= MEMORY_NEAR), dx, dy, dist)
         # Back to the robot frame now: range and bearing, and the coordinates along travel.
         rho = np.where(known, dist, np.inf)
         theta = np.arctan2(dy, dx) - phi[:, None]
@@ -125,3 +132,23 @@ class PointMemory:
         ry = np.where(known, -dx * s + dy * c, 0.0)
         front, rear, across = path_gaps(p, rx, ry, known)
         self.gaps[0][i], self.gaps[1][i], self.gaps[2][i] = front, rear, across
+
+
+def _pack(
+    keep: BoolArray, *arrays: FloatArray
+) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray]:
+    """Each row's `keep` entries of `arrays` (B, N), in order, at the left of (B, W) arrays,
+    W the most any row keeps; the mask of those entries first. The rest: 0, False."""
+    row, col = np.nonzero(keep)  # row-major: each row's entries in order
+    count = np.bincount(row, minlength=keep.shape[0])
+    width = int(count.max(initial=0))
+    first = np.cumsum(count) - count
+    slot = np.arange(row.size) - first[row]
+    mask = np.zeros((keep.shape[0], width), dtype=np.bool_)
+    mask[row, slot] = True
+    out = []
+    for a in arrays:
+        packed = np.zeros((keep.shape[0], width))
+        packed[row, slot] = a[row, col]
+        out.append(packed)
+    return mask, out[0], out[1], out[2]

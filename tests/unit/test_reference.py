@@ -640,3 +640,29 @@ def test_a4_memory_leaves_a_robot_without_a_real_reading_as_it_was() -> None:
     assert np.isinf(mem.bounds[1][1])
     assert np.isinf(mem.gaps[0][1])
     assert np.isinf(mem.gaps[1][1])
+
+
+def test_a4_memory_leaves_out_only_points_that_change_nothing() -> None:
+    """The memory evaluates only points within MEMORY_NEAR of the centre: any point beyond
+    bounds no turn and leaves more room ahead and behind (and across the path) than the
+    sensors' edge, which caps the room the governor uses, with LOOK_SKEW to spare."""
+    from services.controller.memory import MEMORY_NEAR
+    from services.controller.reference import LOOK_SKEW
+
+    rng = np.random.default_rng(5)
+    n = 20000
+    rho = MEMORY_NEAR * (1.0 + 1e-9) + rng.exponential(0.3, n)
+    theta = rng.uniform(-math.pi, math.pi, n)
+    x, y = (rho * np.cos(theta))[None, :], (rho * np.sin(theta))[None, :]
+    known = np.ones((1, n), dtype=bool)
+    lo, hi = sweep_bounds(P, rho[None, :], theta[None, :], known)
+    assert lo[0] == -math.inf
+    assert hi[0] == math.inf
+    front, rear, across = path_gaps(P, x, y, known)
+    edge_front, edge_rear = P.sensing_edge
+    assert front[0] > edge_front + LOOK_SKEW
+    assert rear[0] > edge_rear + LOOK_SKEW
+    assert across[0] > edge_front + LOOK_SKEW
+    # ... and just inside it, a point does count (the bound is not idle).
+    inside = path_gaps(P, np.array([[0.3]]), np.array([[0.0]]), np.array([[True]]))
+    assert inside[0][0] < edge_front
