@@ -45,6 +45,10 @@ LIMIT_RATE = 2.5
 # rad/s²: a4 plans to stop turning at this angular deceleration before a tyre would sweep
 # into a point it sees (the reference's own free decay, C_φ/I = 54 /s, is far quicker).
 SWEEP_DECEL = 10.0
+# rad/s²: the turning guard's bound brings ω down no faster than this. From full stick turn
+# (0.91 rad/s) that is 23 ms and 10 mrad more of turn than an instant stop: 2 mm at a tyre,
+# within SWEEP_MARGIN.
+BOUND_FALL = 4.0 * SWEEP_DECEL
 # m: a4 keeps its outline (body and tyres' circles) this far from what it would sweep into
 # or drive onto. The memory samples a wall every 2 cm of motion, and a convex corner only
 # where a ray happened to fall (1.5 cm from the corner, in a tyre's collision at 0.5 cm).
@@ -488,7 +492,13 @@ def reference_step(  # noqa: PLR0915 (one step of the model, in the paper's orde
     w_new = w_inf + (w - w_inf) * math.exp(-p.c_phi * dt / p.inertia)
     w_new = _turn_cap(p, modes, v_new, w_new)
     if turn_bounds is not None:  # a4's turning guard (memory.py)
-        w_new = np.where(modes.governor, _clip(w_new, *turn_bounds), w_new)
+        # Tightened no faster than BOUND_FALL: a point new in the ring dropped the bound by
+        # 0.27 rad/s in a step, and the wheel servos' transient took the object to 1.08-1.11
+        # g cot δ with v̇ already at its limit.
+        fall = BOUND_FALL * dt
+        lo = np.minimum(turn_bounds[0], w + fall)
+        hi = np.maximum(turn_bounds[1], w - fall)
+        w_new = np.where(modes.governor, _clip(w_new, lo, hi), w_new)
 
     turn = p.half_track * w_new
     wheel_l = (v_new - turn) / p.wheel_radius

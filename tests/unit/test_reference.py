@@ -666,3 +666,29 @@ def test_a4_memory_leaves_out_only_points_that_change_nothing() -> None:
     # ... and just inside it, a point does count (the bound is not idle).
     inside = path_gaps(P, np.array([[0.3]]), np.array([[0.0]]), np.array([[True]]))
     assert inside[0][0] < edge_front
+
+
+def test_a4_turning_guard_brings_the_turn_down_at_bound_fall() -> None:
+    """A bound that drops at once (a point new in the ring) brings ω down at BOUND_FALL, not
+    in one step: the jump went through the wheel servos to the object. The whole stop from
+    full stick turn costs 10 mrad more than an instant stop (2.1 mm at a tyre's outer edge)."""
+    from services.controller.reference import BOUND_FALL
+
+    a4 = condition_modes(["a4"])
+    s = RefState.zeros(1)
+    free = (np.full(1, -np.inf), np.full(1, np.inf))
+    for _ in range(500):  # spin up on the spot, full opposite sticks
+        s, _ = reference_step(P, a4, s, one(-1.0), one(1.0), nothing(), DT, free)
+    w0 = float(s.omega[0])
+    assert w0 == pytest.approx(P.stick_turn, rel=1e-3)
+    stop = (np.full(1, -np.inf), np.zeros(1))  # no more turn ccw
+    turned, steps, last = 0.0, 0, w0
+    while s.omega[0] > 0.0:
+        s, _ = reference_step(P, a4, s, one(-1.0), one(1.0), nothing(), DT, stop)
+        assert last - s.omega[0] <= BOUND_FALL * DT * (1 + 1e-9)
+        turned += 0.5 * (last + float(s.omega[0])) * DT
+        last = float(s.omega[0])
+        steps += 1
+    assert steps == math.ceil(w0 / (BOUND_FALL * DT) - 1e-9)
+    assert turned == pytest.approx(w0 * w0 / (2 * BOUND_FALL), rel=0.05)
+    assert turned * P.half_width < 0.0025  # at the outline's edge, 0.2 m out: 2.1 mm
