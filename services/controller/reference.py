@@ -529,9 +529,13 @@ def reference_step(  # noqa: PLR0915 (one step of the model, in the paper's orde
     backoff: FloatArray | None = state.backoff
     look = (state.look_way, state.look_turned, state.look_wait)
     if _count(modes.governor) and rooms is not None:
+        # At rest to within a µm/s: the governor's hold leaves v a few 1e-21 m/s, not 0.
+        rest = (np.abs(v) < 1e-6) & (np.abs(v_new) < 1e-6)
         room = rooms[0]
-        held, backoff = _held(modes, v, v_new, w_inf, w_new, (u_l, u_r), state, backing, room, dt)
-        motion = (v, v_new, w_new, eq3)
+        held, backoff = _held(
+            modes, rest, v, v_new, w_inf, w_new, (u_l, u_r), state, backing, room, dt
+        )
+        motion = (rest, v_new, w_new, eq3)
         look = _look(p, modes, state, motion, sticks, looking, backing, rooms, dt)
     return (
         RefState(
@@ -562,15 +566,20 @@ def _a4_turn(p: RefParams, u_l: FloatArray, u_r: FloatArray, steer: FloatArray) 
     asked = (u_r - u_l) * p.half_track
     torque = asked + steer
     way = np.sign(asked)
-    clear = np.abs(u_r - u_l) > TURN_ASKED * p.stick_force
-    torque = np.where(clear, way * np.maximum(way * torque, 0.0), torque)
+    torque = np.where(_turn_asked(p, u_l, u_r), way * np.maximum(way * torque, 0.0), torque)
     out: FloatArray = _clip(torque / p.c_phi, -p.stick_turn, p.stick_turn)
     return out
 
 
+def _turn_asked(p: RefParams, u_l: FloatArray, u_r: FloatArray) -> BoolArray:
+    """Sticks (N) that clearly ask for a turn: apart by more than TURN_ASKED of full stick."""
+    out: BoolArray = np.abs(u_r - u_l) > TURN_ASKED * p.stick_force
+    return out
+
+
 def _straight(p: RefParams, u_l: FloatArray, u_r: FloatArray) -> BoolArray:
-    """Sticks (N) pushing ahead with no turn asked (TURN_ASKED)."""
-    out: BoolArray = (u_l + u_r > 0.0) & (np.abs(u_r - u_l) <= TURN_ASKED * p.stick_force)
+    """Sticks (N) pushing ahead with no turn asked."""
+    out: BoolArray = (u_l + u_r > 0.0) & ~_turn_asked(p, u_l, u_r)
     return out
 
 
@@ -593,7 +602,7 @@ def _look(
     p: RefParams,
     modes: Modes,
     state: RefState,
-    motion: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    motion: tuple[BoolArray, FloatArray, FloatArray, FloatArray],
     sticks: tuple[FloatArray, FloatArray],
     looking: BoolArray | None,
     backing: BoolArray | None,
@@ -602,19 +611,18 @@ def _look(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """a4's look round (LOOK_AFTER) after this step: its way, angle turned and wait.
 
-    motion: v before and after the step, ω after it, Eq. (3)'s steering (the way it turns
+    motion: at rest over the step, v and ω after it, Eq. (3)'s steering (the way it turns
     first); sticks: as the operator holds them (N); rooms: the room ahead, all of it and
     what lies across the path alone (m). The wait starts when the robot is held at rest by
     what lies across its path and goes on while it stays at rest with the sticks straight
     (Eq. (3) may turn it meanwhile, so that the wall is no longer square)."""
-    v, v_new, w_new, steer = motion
+    rest, v_new, w_new, steer = motion
     room, across = rooms
-    zero = np.zeros_like(v)
+    zero = np.zeros_like(v_new)
     way = zero if state.look_way is None else state.look_way
     turned = zero if state.look_turned is None else state.look_turned
     wait = zero if state.look_wait is None else state.look_wait
     straight = modes.governor & _straight(p, *sticks)
-    rest = (np.abs(v) < 1e-6) & (np.abs(v_new) < 1e-6)
     free = straight & rest
     if backing is not None:
         free &= ~backing
@@ -623,6 +631,8 @@ def _look(
     # Waiting: from a hold by what lies across the path, for as long as it stays so.
     idle = way == 0.0
     square = across <= room + LOOK_SKEW
+    if not _count(free & square) and not _count(wait) and not _count(~idle):
+        return way, turned, wait  # (nearly always) nobody waits, looks or begins to
     wait = np.where(idle, np.where(free & ((wait > 0.0) | square), wait + dt, 0.0), wait)
     begin = idle & (wait >= LOOK_AFTER)
     first = np.sign(np.where(w_new != 0.0, w_new, steer))
@@ -663,6 +673,7 @@ def _backing(
 
 def _held(
     modes: Modes,
+    rest: BoolArray,
     v: FloatArray,
     v_new: FloatArray,
     w_inf: FloatArray,
@@ -680,8 +691,6 @@ def _held(
     not asked to turn is only held, and stays so."""
     u_l, u_r = sticks
     u = u_l + u_r
-    # At rest to within a µm/s: the governor's hold leaves v a few 1e-21 m/s, not 0.
-    rest = (np.abs(v) < 1e-6) & (np.abs(v_new) < 1e-6)
     back = np.zeros_like(rest) if backing is None else backing
     blocked = (np.abs(w_new) < 1e-3) & (np.abs(w_inf) > 0.05)
     forward = modes.governor & rest & blocked & (u > 0.0)

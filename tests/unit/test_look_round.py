@@ -29,6 +29,7 @@ from services.controller.reference import (
 from services.simulator.ir import IrParams, cast
 from services.simulator.plant import PlantParams, footprint_clearance
 from services.simulator.walls import Walls
+from tests.unit.test_reference import wall_ahead_ranges
 
 FloatArray = npt.NDArray[np.float64]
 CFG = Config()
@@ -149,14 +150,6 @@ def test_a4_gives_up_looking_in_a_dead_end_and_touches_nothing() -> None:
     assert tr["clear"].min() > 0.01
 
 
-def wall_across(gap: float) -> FloatArray:
-    """Ideal readings of a wall across the path `gap` m ahead of the centre, (1, 4m)."""
-    c = np.cos(P.layout.angles)
-    with np.errstate(divide="ignore"):
-        d = np.where(c > 0, gap / c - P.body_radius, np.nan)
-    return np.where(d <= P.range_max, d, np.nan)[None, :]
-
-
 def hold(
     ranges: FloatArray, sticks: tuple[float, float], seconds: float, s: RefState
 ) -> tuple[FloatArray, RefState, RefOutput]:
@@ -176,7 +169,8 @@ def test_a4_looks_round_only_for_a_wall_across_its_path_and_the_sticks_end_it() 
     """The wait is LOOK_AFTER at rest; a turn the sticks ask for ends the look at once and
     has the robot; a robot held by a point beside its path (a corner by a tyre) does not
     look round: turning there would carry the tyre onto it."""
-    across = wall_across(0.23)  # the rays at ±20° see it within the nose's width
+    # A wall across the path: the rays at ±20° see it within the nose's width.
+    across = wall_ahead_ranges(np.array([0.23]))
     ways, s, out = hold(across, (1.0, 1.0), LOOK_AFTER + 0.2, RefState.zeros(1))
     assert abs(s.v[0]) < 1e-9  # held at rest all along
     start = int(np.flatnonzero(ways != 0.0)[0])
